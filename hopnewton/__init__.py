@@ -1,0 +1,8 @@
+"""hopnewton: a GPU-batched Warp/Newton simulator and PPO stack for a monopedal hopping quadcopter."""
+
+from pathlib import Path
+
+__version__ = "0.1.0"
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_ASSET = REPO_ROOT / "usd" / "hopper.usda"
