@@ -117,7 +117,6 @@ def author(path: Path) -> None:
     scene = UsdPhysics.Scene.Define(stage, "/World/PhysicsScene")
     scene.CreateGravityDirectionAttr(Gf.Vec3f(0.0, 0.0, -1.0))
     scene.CreateGravityMagnitudeAttr(9.81)
-    scene.GetPrim().CreateAttribute("newton:timeStepsPerSecond", Sdf.ValueTypeNames.Int).Set(1000)
 
     material = UsdShade.Material.Define(stage, "/World/Looks/FootRubber")
     mat_api = UsdPhysics.MaterialAPI.Apply(material.GetPrim())

@@ -1,0 +1,309 @@
+"""Reward terms of the hopping task (paper Sec. II-D, II-E, Table II) as one Warp kernel + a float64 reference.
+
+Sign convention: every term is written *signed* (penalties are <= 0) and every weight is >= 0, so
+``reward = sum_k w_k * term_k`` over ``TERM_NAMES`` with no dt scaling (the paper's per-step SB3 rewards).
+The weight of term ``name`` is the ``RewardConfig`` field ``w_<name>``; ``TERM_NAMES`` is the one list that fixes
+the column order of the kernel's ``terms`` array, the weight vector and the log keys.
+
+Inputs are per env and in the world frame unless named ``_b``: ``pos_w`` is the body COM position [m],
+``quat_w`` the body-to-world rotation (Warp/Newton order x, y, z, w), ``lin_vel_w`` the COM velocity [m/s],
+``ang_vel_w`` the angular velocity [rad/s]. The heading is fixed along world +x, so "forward" is world x.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import warp as wp
+
+TERM_NAMES: tuple[str, ...] = (
+    "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g)      eq. (5), (9)
+    "naive",  # exp(-lambda_e |z - z_tgt|)                                 height-tracking ablation
+    "phase",  # ReLU(u_bar v_z) [m/s]                                       eq. (7), (10)
+    "eff",  # -sum_i (P_elec_i - P_mech_i) [W]                            eq. (11)
+    "vel_track",  # exp(-(v_x - v_x_cmd)^2 / sigma_v^2)
+    "lat_vel",  # -v_y^2 [m^2/s^2]
+    "yaw_rate",  # -omega_z^2 [rad^2/s^2], world z
+    "upright",  # -(1 - R_zz)
+    "action_rate",  # -sum_i (u_i - u_prev_i)^2
+    "alive",  # 1
+    "termination",  # -1 if terminated this step (not on timeouts), else 0
+)
+NUM_TERMS = len(TERM_NAMES)
+
+TermVec = wp.types.vector(length=NUM_TERMS, dtype=wp.float32)
+"""One env's terms (or the weights), in ``TERM_NAMES`` order."""
+
+
+@dataclass
+class RewardConfig:
+    """Reward weights (all >= 0; the sign lives in the term) and the shape parameters of the bounded terms."""
+
+    w_manifold: float = 6.0
+    """Energy-manifold reward weight, the paper's w_e (Table II)."""
+    lambda_e: float = 10.0
+    """Sharpness of the manifold (and naive) kernels [1/m^2] (for naive, [1/m]), Table II."""
+    w_naive: float = 0.0
+    """Height-tracking ablation; off by default (the hop_forward_naive task sets 6 and w_manifold = 0)."""
+    w_phase: float = 5.0
+    """Positive-power-flow reward weight, the paper's w_p (Table II)."""
+    w_eff: float = 0.1
+    """Wasted-power penalty weight, the paper's w_cost (Table II) [1/W]."""
+    w_vel_track: float = 3.0
+    """Forward-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
+    w_manifold: bounded like the manifold term, so it steers without outweighing energy regulation."""
+    sigma_v: float = 0.5
+    """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.5 m/s error."""
+    w_lat_vel: float = 1.0
+    """Lateral velocity penalty [s^2/m^2]: -0.25 at 0.5 m/s sideways drift."""
+    w_yaw_rate: float = 0.05
+    """Yaw-rate penalty [s^2/rad^2]: -0.2 at 2 rad/s (the heading is not observed, only its rate)."""
+    w_upright: float = 1.0
+    """Tilt penalty: -(1 - cos tilt), 0.03 at the ~15 deg a forward hop needs, 1 at 90 deg."""
+    w_action_rate: float = 0.05
+    """Action-rate penalty: at most 0.2 for a full 0 -> 1 swing of all four rotors, so burst actuation
+    (the behaviour the paper reports) stays cheap while chatter is discouraged."""
+    w_alive: float = 0.0
+    """Per-step survival bonus; off because the manifold term is already a bounded positive per-step reward."""
+    w_termination: float = 5.0
+    """Penalty for a failure termination (crash, tilt-over, out of bounds); timeouts are not penalized."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not np.isfinite(value) or value < 0.0:
+                raise ValueError(f"RewardConfig.{f.name} must be a non-negative finite number, got {value!r}")
+        for name in ("lambda_e", "sigma_v"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"RewardConfig.{name} must be positive, got {getattr(self, name)!r}")
+
+    def weights(self) -> dict[str, float]:
+        """{term name: weight} in ``TERM_NAMES`` order."""
+        return {name: float(getattr(self, f"w_{name}")) for name in TERM_NAMES}
+
+
+@wp.struct
+class RewardWeights:
+    """RewardConfig as a kernel argument; build with ``reward_weights``."""
+
+    w: TermVec
+    """Weights in TERM_NAMES order."""
+    lambda_e: wp.float32
+    sigma_v: wp.float32
+    f_max_n: wp.float32
+    """Maximum thrust of one rotor [N] (MotorConfig.f_max_n), normalizes u_bar."""
+    g: wp.float32
+    """Gravity [m/s^2] of the specific energy E = z + v_z^2 / (2 g)."""
+
+
+def reward_weights(cfg: RewardConfig, f_max_n: float, g: float = 9.81) -> RewardWeights:
+    """The ``RewardWeights`` struct for ``cfg``, one rotor's max thrust ``f_max_n`` [N] and gravity ``g`` [m/s^2]."""
+    if not (f_max_n > 0.0 and g > 0.0):
+        raise ValueError(f"f_max_n and g must be positive, got {f_max_n!r}, {g!r}")
+    rw = RewardWeights()
+    rw.w = TermVec(*cfg.weights().values())
+    rw.lambda_e = cfg.lambda_e
+    rw.sigma_v = cfg.sigma_v
+    rw.f_max_n = f_max_n
+    rw.g = g
+    return rw
+
+
+# ------------------------------------------------------------------------------------------------- terms
+
+
+@wp.func
+def specific_energy(z: wp.float32, v_z: wp.float32, g: wp.float32) -> wp.float32:
+    """E = H / (m g) = z + v_z^2 / (2 g) [m], eq. (5)."""
+    return z + v_z * v_z / (2.0 * g)
+
+
+@wp.func
+def manifold_term(z: wp.float32, v_z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32, g: wp.float32):
+    """exp(-lambda_e (E - z_tgt)^2) in (0, 1], eq. (9) without w_e."""
+    err = specific_energy(z, v_z, g) - z_tgt
+    return wp.exp(-lambda_e * err * err)
+
+
+@wp.func
+def naive_term(z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32):
+    """exp(-lambda_e |z - z_tgt|) in (0, 1]: plain height tracking, maximal when hovering at z_tgt."""
+    return wp.exp(-lambda_e * wp.abs(z - z_tgt))
+
+
+@wp.func
+def vertical_thrust_fraction(thrust_sum_n: wp.float32, r_zz: wp.float32, f_max_n: wp.float32):
+    """u_bar = (sum_i F_i / (4 F_max)) R_zz: world-vertical component of the total thrust over the max total thrust."""
+    return thrust_sum_n / (4.0 * f_max_n) * r_zz
+
+
+@wp.func
+def phase_term(u_bar: wp.float32, v_z: wp.float32):
+    """ReLU(u_bar v_z) [m/s], eq. (10) without w_p: pays for thrust that does positive work."""
+    return wp.max(u_bar * v_z, 0.0)
+
+
+@wp.func
+def vel_track_term(v_x: wp.float32, v_x_cmd: wp.float32, sigma_v: wp.float32):
+    """exp(-(v_x - v_x_cmd)^2 / sigma_v^2) in (0, 1]."""
+    err = v_x - v_x_cmd
+    return wp.exp(-err * err / (sigma_v * sigma_v))
+
+
+@wp.func
+def upright_term(r_zz: wp.float32):
+    """-(1 - R_zz) = -(1 - cos tilt) in [-2, 0]."""
+    return r_zz - 1.0
+
+
+@wp.kernel
+def reward_terms_kernel(
+    pos_w: wp.array[wp.vec3],
+    quat_w: wp.array[wp.quat],
+    lin_vel_w: wp.array[wp.vec3],
+    ang_vel_w: wp.array[wp.vec3],
+    thrust_mean_n: wp.array2d[wp.float32],
+    p_elec_mean_w: wp.array2d[wp.float32],
+    p_mech_mean_w: wp.array2d[wp.float32],
+    throttle: wp.array2d[wp.float32],
+    throttle_prev: wp.array2d[wp.float32],
+    v_x_cmd: wp.array[wp.float32],
+    z_tgt: wp.array[wp.float32],
+    terminated: wp.array[wp.int32],
+    weights: RewardWeights,
+    terms_out: wp.array2d[wp.float32],
+    reward_out: wp.array[wp.float32],
+):
+    """Per-env reward terms (N, NUM_TERMS) in TERM_NAMES order and reward (N,) = terms . weights; one thread per env.
+
+    thrust_mean_n, p_elec_mean_w, p_mech_mean_w (N, 4): control-step means of the motor substeps [N, W, W].
+    throttle, throttle_prev (N, 4): this and the previous step's sanitized actions. terminated (N,): 1 on a
+    failure termination this step, 0 otherwise (also 0 on timeouts).
+    """
+    env = wp.tid()
+    z = pos_w[env][2]
+    v = lin_vel_w[env]
+    r_zz = wp.quat_rotate(quat_w[env], wp.vec3(0.0, 0.0, 1.0))[2]
+
+    thrust_sum = float(0.0)
+    p_waste = float(0.0)
+    du2 = float(0.0)
+    for i in range(4):
+        thrust_sum += thrust_mean_n[env, i]
+        p_waste += p_elec_mean_w[env, i] - p_mech_mean_w[env, i]
+        du = throttle[env, i] - throttle_prev[env, i]
+        du2 += du * du
+    u_bar = vertical_thrust_fraction(thrust_sum, r_zz, weights.f_max_n)
+    w_z = ang_vel_w[env][2]
+
+    t = TermVec(
+        manifold_term(z, v[2], z_tgt[env], weights.lambda_e, weights.g),
+        naive_term(z, z_tgt[env], weights.lambda_e),
+        phase_term(u_bar, v[2]),
+        -p_waste,
+        vel_track_term(v[0], v_x_cmd[env], weights.sigma_v),
+        -v[1] * v[1],
+        -w_z * w_z,
+        upright_term(r_zz),
+        -du2,
+        1.0,
+        -float(terminated[env]),
+    )
+    for k in range(NUM_TERMS):
+        terms_out[env, k] = t[k]
+    reward_out[env] = wp.dot(weights.w, t)
+
+
+def reward_terms(
+    pos_w: wp.array,
+    quat_w: wp.array,
+    lin_vel_w: wp.array,
+    ang_vel_w: wp.array,
+    thrust_mean_n: wp.array,
+    p_elec_mean_w: wp.array,
+    p_mech_mean_w: wp.array,
+    throttle: wp.array,
+    throttle_prev: wp.array,
+    v_x_cmd: wp.array,
+    z_tgt: wp.array,
+    terminated: wp.array,
+    weights: RewardWeights,
+    terms_out: wp.array,
+    reward_out: wp.array,
+) -> None:
+    """Launch ``reward_terms_kernel`` over the N envs of ``pos_w``."""
+    wp.launch(
+        reward_terms_kernel,
+        dim=pos_w.shape[0],
+        inputs=[
+            pos_w,
+            quat_w,
+            lin_vel_w,
+            ang_vel_w,
+            thrust_mean_n,
+            p_elec_mean_w,
+            p_mech_mean_w,
+            throttle,
+            throttle_prev,
+            v_x_cmd,
+            z_tgt,
+            terminated,
+            weights,
+        ],
+        outputs=[terms_out, reward_out],
+        device=pos_w.device,
+    )
+
+
+# ----------------------------------------------------------------------------------- float64 NumPy reference
+
+
+def reward_terms_np(
+    pos_w: np.ndarray,
+    quat_w: np.ndarray,
+    lin_vel_w: np.ndarray,
+    ang_vel_w: np.ndarray,
+    thrust_mean_n: np.ndarray,
+    p_elec_mean_w: np.ndarray,
+    p_mech_mean_w: np.ndarray,
+    throttle: np.ndarray,
+    throttle_prev: np.ndarray,
+    v_x_cmd: np.ndarray,
+    z_tgt: np.ndarray,
+    terminated: np.ndarray,
+    cfg: RewardConfig,
+    f_max_n: float,
+    g: float = 9.81,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Float64 reference of ``reward_terms_kernel``; same inputs as NumPy arrays (quat_w (N, 4) in x, y, z, w order).
+
+    Returns (terms (N, NUM_TERMS) in TERM_NAMES order, reward (N,)).
+    """
+    f64 = [np.asarray(a, dtype=np.float64) for a in (pos_w, quat_w, lin_vel_w, ang_vel_w)]
+    pos_w, quat_w, lin_vel_w, ang_vel_w = f64
+    qx, qy = quat_w[:, 0], quat_w[:, 1]
+    r_zz = 1.0 - 2.0 * (qx**2 + qy**2)  # R[2, 2] of a unit quaternion
+    z, v_x, v_y, v_z = pos_w[:, 2], lin_vel_w[:, 0], lin_vel_w[:, 1], lin_vel_w[:, 2]
+    z_tgt = np.asarray(z_tgt, dtype=np.float64)
+
+    energy = z + v_z**2 / (2.0 * g)
+    u_bar = np.sum(thrust_mean_n, axis=1, dtype=np.float64) / (4.0 * f_max_n) * r_zz
+    p_waste = np.sum(np.asarray(p_elec_mean_w, np.float64) - np.asarray(p_mech_mean_w, np.float64), axis=1)
+    du = np.asarray(throttle, np.float64) - np.asarray(throttle_prev, np.float64)
+    by_name = {
+        "manifold": np.exp(-cfg.lambda_e * (energy - z_tgt) ** 2),
+        "naive": np.exp(-cfg.lambda_e * np.abs(z - z_tgt)),
+        "phase": np.maximum(u_bar * v_z, 0.0),
+        "eff": -p_waste,
+        "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2) / cfg.sigma_v**2),
+        "lat_vel": -(v_y**2),
+        "yaw_rate": -(ang_vel_w[:, 2] ** 2),
+        "upright": -(1.0 - r_zz),
+        "action_rate": -np.sum(du**2, axis=1),
+        "alive": np.ones_like(z),
+        "termination": -np.asarray(terminated, np.float64),
+    }
+    terms = np.stack([by_name[name] for name in TERM_NAMES], axis=1)
+    weights = np.array(list(cfg.weights().values()))
+    return terms, terms @ weights
