@@ -184,10 +184,10 @@ def sanitize_throttle_kernel(
     Shapes: raw, throttle_out (N, 4); bad_count (N,), cumulative (zero it with ``bad_count.zero_()``).
     """
     env = wp.tid()
-    n_bad = int(0)
+    n_bad = wp.int32(0)
     for i in range(NUM_ROTORS):
         u = raw[env, i]
-        clean = float(0.0)
+        clean = wp.float32(0.0)
         if wp.isfinite(u):
             clean = wp.clamp(u, 0.0, 1.0)
             if clean != u:
@@ -223,7 +223,7 @@ def motor_substep_kernel(
     sum needs no atomics and its summation order (hence the float32 result) is deterministic.
     """
     env = wp.tid()
-    e_elec = float(0.0)
+    e_elec = wp.float32(0.0)
     for i in range(NUM_ROTORS):
         omega_cmd = omega_command(throttle[env, i], params.omega_max)
         omega = first_order_lag(omega_rad_s[env, i], omega_cmd, alpha)
@@ -378,4 +378,3 @@ def efficiency_peak(cfg: MotorConfig | None = None, tol_rad_s: float = 1e-6) -> 
     omega = 0.5 * (lo + hi)
     thrust = cfg.k_f * omega**2
     return {"omega": omega, "thrust": thrust, "throttle": thrust / cfg.f_max_n, "efficiency": eta(omega)}
-
