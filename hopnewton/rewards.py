@@ -17,6 +17,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 import warp as wp
 
+from hopnewton.motor import NUM_ROTORS
+
 TERM_NAMES: tuple[str, ...] = (
     "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g)      eq. (5), (9)
     "naive",  # exp(-lambda_e |z - z_tgt|)                                 height-tracking ablation
@@ -120,39 +122,39 @@ def specific_energy(z: wp.float32, v_z: wp.float32, g: wp.float32) -> wp.float32
 
 
 @wp.func
-def manifold_term(z: wp.float32, v_z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32, g: wp.float32):
+def manifold_term(z: wp.float32, v_z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32, g: wp.float32) -> wp.float32:
     """exp(-lambda_e (E - z_tgt)^2) in (0, 1], eq. (9) without w_e."""
     err = specific_energy(z, v_z, g) - z_tgt
     return wp.exp(-lambda_e * err * err)
 
 
 @wp.func
-def naive_term(z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32):
+def naive_term(z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32) -> wp.float32:
     """exp(-lambda_e |z - z_tgt|) in (0, 1]: plain height tracking, maximal when hovering at z_tgt."""
     return wp.exp(-lambda_e * wp.abs(z - z_tgt))
 
 
 @wp.func
-def vertical_thrust_fraction(thrust_sum_n: wp.float32, r_zz: wp.float32, f_max_n: wp.float32):
+def vertical_thrust_fraction(thrust_sum_n: wp.float32, r_zz: wp.float32, f_max_n: wp.float32) -> wp.float32:
     """u_bar = (sum_i F_i / (4 F_max)) R_zz: world-vertical component of the total thrust over the max total thrust."""
     return thrust_sum_n / (4.0 * f_max_n) * r_zz
 
 
 @wp.func
-def phase_term(u_bar: wp.float32, v_z: wp.float32):
+def phase_term(u_bar: wp.float32, v_z: wp.float32) -> wp.float32:
     """ReLU(u_bar v_z) [m/s], eq. (10) without w_p: pays for thrust that does positive work."""
     return wp.max(u_bar * v_z, 0.0)
 
 
 @wp.func
-def vel_track_term(v_x: wp.float32, v_x_cmd: wp.float32, sigma_v: wp.float32):
+def vel_track_term(v_x: wp.float32, v_x_cmd: wp.float32, sigma_v: wp.float32) -> wp.float32:
     """exp(-(v_x - v_x_cmd)^2 / sigma_v^2) in (0, 1]."""
     err = v_x - v_x_cmd
     return wp.exp(-err * err / (sigma_v * sigma_v))
 
 
 @wp.func
-def upright_term(r_zz: wp.float32):
+def upright_term(r_zz: wp.float32) -> wp.float32:
     """-(1 - R_zz) = -(1 - cos tilt) in [-2, 0]."""
     return r_zz - 1.0
 
@@ -186,10 +188,10 @@ def reward_terms_kernel(
     v = lin_vel_w[env]
     r_zz = wp.quat_rotate(quat_w[env], wp.vec3(0.0, 0.0, 1.0))[2]
 
-    thrust_sum = float(0.0)
-    p_waste = float(0.0)
-    du2 = float(0.0)
-    for i in range(4):
+    thrust_sum = wp.float32(0.0)
+    p_waste = wp.float32(0.0)
+    du2 = wp.float32(0.0)
+    for i in range(NUM_ROTORS):
         thrust_sum += thrust_mean_n[env, i]
         p_waste += p_elec_mean_w[env, i] - p_mech_mean_w[env, i]
         du = throttle[env, i] - throttle_prev[env, i]

@@ -1,0 +1,230 @@
+"""Reward terms: the Warp kernel against the float64 NumPy reference, on random and on edge inputs."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+from hopnewton import rewards
+from hopnewton.motor import MotorConfig
+from hopnewton.rewards import NUM_TERMS, TERM_NAMES, RewardConfig
+
+DEVICE = "cpu"
+G = 9.81
+F_MAX = MotorConfig().f_max_n
+# float32 kernel vs float64 reference on identical (float32-representable) inputs: each term is a chain of
+# < 10 float32 operations with O(1) condition numbers (~20 ulp = 2.4e-6 relative); the absolute floor covers
+# terms that cancel to ~0 from O(10) operands (eff = -sum(P_elec - P_mech) with P ~ 10 W: 10 x 1.2e-7 x 4).
+RTOL32 = 1e-5
+ATOL32 = 1e-5
+# hand-derived expectations vs the reference run on float32-rounded inputs (0.2 m, sin 45 deg, ...): the
+# rounding (6e-8 relative) times sensitivities up to ~10 (lambda_e) stays below 1e-6
+HAND_TOL = {"rtol": 1e-6, "atol": 1e-6}
+COL = {name: k for k, name in enumerate(TERM_NAMES)}
+
+
+def random_quats(rng, n):
+    q = rng.normal(size=(n, 4))
+    return (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float32)
+
+
+def random_inputs(rng, n):
+    """Float32 inputs in the ranges the hopper sees; the reference gets the very same float32 values."""
+    p_mech = rng.uniform(0.0, 13.0, size=(n, 4))
+    return {
+        "pos_w": rng.uniform([-2.0, -2.0, 0.0], [2.0, 2.0, 1.0], size=(n, 3)),
+        "quat_w": random_quats(rng, n),
+        "lin_vel_w": rng.uniform(-3.0, 3.0, size=(n, 3)),
+        "ang_vel_w": rng.uniform(-10.0, 10.0, size=(n, 3)),
+        "thrust_mean_n": rng.uniform(0.0, F_MAX, size=(n, 4)),
+        "p_elec_mean_w": p_mech + rng.uniform(0.0, 6.0, size=(n, 4)),
+        "p_mech_mean_w": p_mech,
+        "throttle": rng.uniform(0.0, 1.0, size=(n, 4)),
+        "throttle_prev": rng.uniform(0.0, 1.0, size=(n, 4)),
+        "v_x_cmd": rng.uniform(0.0, 2.0, size=n),
+        "z_tgt": rng.uniform(0.2, 0.6, size=n),
+        "terminated": rng.integers(0, 2, size=n).astype(np.int32),
+    }
+
+
+def upright_inputs(n, **overrides):
+    """n hoppers at rest, upright, at z = 0.3 m, with ``overrides`` replacing whole inputs."""
+    inputs = {
+        "pos_w": np.tile([0.0, 0.0, 0.3], (n, 1)),
+        "quat_w": np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+        "lin_vel_w": np.zeros((n, 3)),
+        "ang_vel_w": np.zeros((n, 3)),
+        "thrust_mean_n": np.zeros((n, 4)),
+        "p_elec_mean_w": np.zeros((n, 4)),
+        "p_mech_mean_w": np.zeros((n, 4)),
+        "throttle": np.zeros((n, 4)),
+        "throttle_prev": np.zeros((n, 4)),
+        "v_x_cmd": np.zeros(n),
+        "z_tgt": np.full(n, 0.4),
+        "terminated": np.zeros(n, dtype=np.int32),
+    }
+    inputs.update(overrides)
+    return inputs
+
+
+def as_float32(inputs):
+    return {k: (v if v.dtype == np.int32 else np.asarray(v, dtype=np.float32)) for k, v in inputs.items()}
+
+
+def run_kernel(inputs, cfg):
+    inputs = as_float32(inputs)
+    n = len(inputs["z_tgt"])
+    dtypes = {"pos_w": wp.vec3, "quat_w": wp.quat, "lin_vel_w": wp.vec3, "ang_vel_w": wp.vec3, "terminated": wp.int32}
+    arrays = {k: wp.array(v, dtype=dtypes.get(k, wp.float32), device=DEVICE) for k, v in inputs.items()}
+    terms = wp.zeros((n, NUM_TERMS), dtype=wp.float32, device=DEVICE)
+    reward = wp.zeros(n, dtype=wp.float32, device=DEVICE)
+    rewards.reward_terms(**arrays, weights=rewards.reward_weights(cfg, F_MAX, G), terms_out=terms, reward_out=reward)
+    return terms.numpy(), reward.numpy()
+
+
+def run_both(inputs, cfg=None):
+    """(kernel terms, kernel reward, reference terms, reference reward), after checking they agree."""
+    cfg = cfg or RewardConfig()
+    terms, reward = run_kernel(inputs, cfg)
+    terms_ref, reward_ref = rewards.reward_terms_np(**as_float32(inputs), cfg=cfg, f_max_n=F_MAX, g=G)
+    np.testing.assert_allclose(terms, terms_ref, rtol=RTOL32, atol=ATOL32)
+    # the weighted sum can cancel: bound its error by the magnitudes of the summands, not of the result
+    scale = np.abs(terms_ref) @ np.abs(np.array(list(cfg.weights().values())))
+    assert np.all(np.abs(reward - reward_ref) <= RTOL32 * scale + ATOL32)
+    return terms, reward, terms_ref, reward_ref
+
+
+# ------------------------------------------------------------------------------------------ config
+
+
+def test_term_names_and_weights_are_one_list():
+    assert len(set(TERM_NAMES)) == NUM_TERMS
+    cfg = RewardConfig()
+    assert tuple(cfg.weights()) == TERM_NAMES
+    weight_fields = {f.name for f in dataclasses.fields(cfg) if f.name.startswith("w_")}
+    assert weight_fields == {f"w_{name}" for name in TERM_NAMES}  # no weight without a term and vice versa
+
+
+def test_defaults_are_table_ii():
+    cfg = RewardConfig()
+    assert (cfg.w_manifold, cfg.lambda_e, cfg.w_phase, cfg.w_eff) == (6.0, 10.0, 5.0, 0.1)
+    assert cfg.w_naive == 0.0
+
+
+@pytest.mark.parametrize("field", ["w_manifold", "w_eff", "w_termination", "lambda_e", "sigma_v"])
+@pytest.mark.parametrize("value", [-1.0, float("nan")])
+def test_invalid_weight_raises_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        RewardConfig(**{field: value})
+
+
+@pytest.mark.parametrize("field", ["lambda_e", "sigma_v"])
+def test_zero_kernel_width_raises(field):
+    with pytest.raises(ValueError, match=field):
+        RewardConfig(**{field: 0.0})
+
+
+# ------------------------------------------------------------------------------------------ kernel
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_kernel_matches_reference_on_random_inputs(seed):
+    rng = np.random.default_rng(seed)
+    inputs = random_inputs(rng, 64)
+    cfg = RewardConfig(
+        **{f"w_{name}": float(w) for name, w in zip(TERM_NAMES, rng.uniform(0.0, 5.0, NUM_TERMS), strict=True)}
+    )
+    terms, reward, _, _ = run_both(inputs, cfg)
+    # the reward is the weighted sum of the logged terms
+    weights = np.array(list(cfg.weights().values()))
+    scale = np.abs(terms.astype(np.float64)) @ weights
+    assert np.all(np.abs(reward - terms.astype(np.float64) @ weights) <= RTOL32 * scale + ATOL32)
+    # bounded terms stay in their ranges
+    for name in ("manifold", "naive", "vel_track"):
+        assert np.all((terms[:, COL[name]] > 0.0) & (terms[:, COL[name]] <= 1.0)), name
+    assert np.all(terms[:, COL["phase"]] >= 0.0)
+    for name in ("eff", "lat_vel", "yaw_rate", "upright", "action_rate", "termination"):
+        assert np.all(terms[:, COL[name]] <= 0.0), name
+
+
+def test_manifold_rewards_the_energy_level_not_the_height():
+    """E = z + v_z^2 / (2 g) = z_tgt at z = 0.2 m and |v_z| = sqrt(2 g 0.2), going up or down: manifold = 1,
+    while the naive height term sees 0.2 m of error; hovering at z_tgt scores naive = 1 and manifold = 1."""
+    v = math.sqrt(2.0 * G * 0.2)
+    inputs = upright_inputs(
+        3,
+        pos_w=np.array([[0.0, 0.0, 0.2], [0.0, 0.0, 0.2], [0.0, 0.0, 0.4]]),
+        lin_vel_w=np.array([[0.0, 0.0, v], [0.0, 0.0, -v], [0.0, 0.0, 0.0]]),
+    )
+    terms, _, terms_ref, _ = run_both(inputs)
+    np.testing.assert_allclose(terms_ref[:, COL["manifold"]], [1.0, 1.0, 1.0], **HAND_TOL)
+    np.testing.assert_allclose(
+        terms_ref[:, COL["naive"]], [math.exp(-10.0 * 0.2), math.exp(-10.0 * 0.2), 1.0], **HAND_TOL
+    )
+    assert terms[0, COL["manifold"]] == pytest.approx(1.0, abs=1e-5)
+
+
+def test_phase_pays_only_for_thrust_along_the_vertical_velocity():
+    """u = 0 and u = 1 on all rotors, v_z of both signs, upright and upside down."""
+    f = np.full((1, 4), F_MAX)
+    cases = [  # (thrust, v_z, quat, expected phase)
+        (f, 2.0, [0.0, 0.0, 0.0, 1.0], 2.0),  # u_bar = 1, pushing up while moving up
+        (f, -2.0, [0.0, 0.0, 0.0, 1.0], 0.0),  # thrusting against the motion earns nothing
+        (0.0 * f, 2.0, [0.0, 0.0, 0.0, 1.0], 0.0),  # no thrust
+        (0.5 * f, 1.0, [0.0, 0.0, 0.0, 1.0], 0.5),
+        (f, -2.0, [1.0, 0.0, 0.0, 0.0], 2.0),  # upside down: thrust points down, so does v_z
+        (f, 2.0, [math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4)], 0.0),  # 90 deg roll: no vertical thrust
+    ]
+    inputs = upright_inputs(
+        len(cases),
+        thrust_mean_n=np.concatenate([c[0] for c in cases]),
+        lin_vel_w=np.array([[0.0, 0.0, c[1]] for c in cases]),
+        quat_w=np.array([c[2] for c in cases]),
+    )
+    terms, _, terms_ref, _ = run_both(inputs)
+    np.testing.assert_allclose(terms_ref[:, COL["phase"]], [c[3] for c in cases], **HAND_TOL)
+
+
+def test_penalties_on_simple_states():
+    cfg = RewardConfig()
+    inputs = upright_inputs(
+        4,
+        quat_w=np.array(
+            [[0, 0, 0, 1], [math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4)], [1, 0, 0, 0], [0, 0, 0, 1]]
+        ),
+        lin_vel_w=np.array([[1.5, 0.5, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]),
+        ang_vel_w=np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        p_elec_mean_w=np.array([[4.645] * 4, [0.0] * 4, [0.0] * 4, [2.0, 0.0, 0.0, 0.0]]),
+        p_mech_mean_w=np.array([[2.873] * 4, [0.0] * 4, [0.0] * 4, [0.5, 0.0, 0.0, 0.0]]),
+        throttle=np.array([[1.0, 0.0, 1.0, 0.0], [0.5] * 4, [0.0] * 4, [0.0] * 4]),
+        throttle_prev=np.array([[0.0, 1.0, 1.0, 0.0], [0.5] * 4, [0.0] * 4, [0.0] * 4]),
+        v_x_cmd=np.array([1.5, 0.0, 0.0, 1.5]),
+        terminated=np.array([0, 1, 0, 0], dtype=np.int32),
+    )
+    terms, reward, terms_ref, reward_ref = run_both(inputs, cfg)
+    t = terms_ref
+    np.testing.assert_allclose(t[:, COL["vel_track"]], [1.0, 1.0, 1.0, math.exp(-1.0)], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["lat_vel"]], [-0.25, 0.0, 0.0, 0.0], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["yaw_rate"]], [-4.0, 0.0, 0.0, 0.0], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["upright"]], [0.0, -1.0, -2.0, 0.0], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["eff"]], [-4 * (4.645 - 2.873), 0.0, 0.0, -1.5], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["action_rate"]], [-2.0, 0.0, 0.0, 0.0], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["alive"]], 1.0)
+    np.testing.assert_allclose(t[:, COL["termination"]], [0.0, -1.0, 0.0, 0.0])
+    # the same state with and without a termination differs by exactly w_termination
+    flipped = dict(inputs, terminated=np.array([1, 0, 1, 1], dtype=np.int32))
+    _, reward_flipped = run_kernel(flipped, cfg)
+    expect = np.array([1.0, -1.0, 1.0, 1.0]) * cfg.w_termination
+    np.testing.assert_allclose(reward - reward_flipped, expect, rtol=RTOL32, atol=ATOL32)
+
+
+def test_naive_ablation_weights():
+    """The hop_forward_naive setting (w_naive = 6, w_manifold = 0) scores height, not energy."""
+    cfg = RewardConfig(w_manifold=0.0, w_naive=6.0)
+    v = math.sqrt(2.0 * G * 0.2)
+    inputs = upright_inputs(2, pos_w=np.array([[0, 0, 0.2], [0, 0, 0.4]]), lin_vel_w=np.array([[0, 0, -v], [0, 0, 0]]))
+    _, reward, _, reward_ref = run_both(inputs, cfg)
+    # upright, no thrust, v_x = v_x_cmd = 0: only naive (weight 6) and vel_track (= 1, weight 3) contribute
+    np.testing.assert_allclose(reward_ref, [6.0 * math.exp(-2.0) + 3.0, 6.0 + 3.0], **HAND_TOL)
