@@ -1,0 +1,87 @@
+"""``key=value`` overrides of the env config (nested dataclasses) and the PPO config (nested dicts).
+
+Keys are dotted paths rooted at ``env`` or ``ppo``: ``env.reward.w_phase=0``,
+``env.vx_cmd_range=(0.5,1.5)``, ``ppo.algorithm.learning_rate=3e-4``. Values are Python literals;
+a value of the wrong type, or an unknown key, raises :class:`OverrideError` naming it.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+
+class OverrideError(ValueError):
+    pass
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text  # a bare string, e.g. ppo.algorithm.schedule=fixed
+
+
+def _coerce(key: str, old: Any, new: Any) -> Any:
+    """``new`` converted to the type of ``old``, or OverrideError."""
+    if old is None or isinstance(new, type(old)) and not (isinstance(old, int) and isinstance(new, bool)):
+        return new
+    if isinstance(old, bool):
+        raise OverrideError(f"override {key}: expected true/false (True/False), got {new!r}")
+    if isinstance(old, float) and isinstance(new, int) and not isinstance(new, bool):
+        return float(new)
+    if isinstance(old, Path) and isinstance(new, str):
+        return Path(new)
+    if isinstance(old, tuple) and isinstance(new, list | tuple) and len(new) == len(old):
+        return tuple(_coerce(f"{key}[{i}]", o, v) for i, (o, v) in enumerate(zip(old, new, strict=True)))
+    if isinstance(old, list) and isinstance(new, list | tuple):
+        return list(new)
+    raise OverrideError(f"override {key}: expected {type(old).__name__}, got {type(new).__name__} {new!r}")
+
+
+def apply_override(root: dict[str, Any], assignment: str) -> None:
+    """Apply one ``dotted.key=value`` to ``root`` = {"env": EnvConfig, "ppo": dict} in place."""
+    if "=" not in assignment:
+        raise OverrideError(f"bad override '{assignment}': expected key=value")
+    key, text = assignment.split("=", 1)
+    key = key.strip()
+    parts = key.split(".")
+    if parts[0] not in root or len(parts) < 2:
+        raise OverrideError(f"unknown override key '{key}': keys start with {' or '.join(root)}.")
+    root[parts[0]] = _set(root[parts[0]], parts[1:], _parse_value(text), key)
+
+
+def _set(node: Any, path: list[str], value: Any, key: str) -> Any:
+    """``node`` with ``path`` set to ``value``; frozen dataclasses are rebuilt (and re-validated)."""
+    part, rest = path[0], path[1:]
+    if dataclasses.is_dataclass(node):
+        names = [f.name for f in dataclasses.fields(node)]
+        if part not in names:
+            raise OverrideError(f"unknown override key '{key}': '{part}' is not one of {', '.join(names)}")
+        old = getattr(node, part)
+        new = _set(old, rest, value, key) if rest else _coerce(key, old, value)
+        try:
+            return dataclasses.replace(node, **{part: new})
+        except (ValueError, TypeError) as exc:
+            raise OverrideError(f"override {key}: {exc}") from None
+    if isinstance(node, dict):
+        if part not in node:
+            raise OverrideError(f"unknown override key '{key}': '{part}' is not one of {', '.join(node)}")
+        node[part] = _set(node[part], rest, value, key) if rest else _coerce(key, node[part], value)
+        return node
+    raise OverrideError(f"unknown override key '{key}': '{part}' is below a plain value")
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Dataclasses / dicts / tuples / paths as plain JSON values."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj

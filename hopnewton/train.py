@@ -1,0 +1,245 @@
+"""Training entry point behind ``scripts/train.py``: config, run directory, rsl-rl runner, export.
+
+Run directory ``logs/<task>/<YYYY-mm-dd_HH-MM-SS>_<run>/``: TensorBoard events, ``config.json``,
+``model_<it>.pt`` checkpoints, and at the end ``exported/policy.pt`` (TorchScript) and
+``exported/policy.onnx``, both mapping the 18-D observation straight to throttles in [0, 1].
+
+Multi-GPU: under ``torchrun --nproc_per_node=N`` each rank builds its env on ``cuda:LOCAL_RANK``
+with seed ``seed + RANK``; rsl-rl averages gradients over NCCL and only rank 0 logs and saves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from hopnewton import REPO_ROOT
+from hopnewton.config import OverrideError, apply_override, to_jsonable
+
+CPU_NUM_ENVS = 64
+CUDA_NUM_ENVS = 4096
+
+
+class TrainError(RuntimeError):
+    """A user error: printed as one line, exit status 2."""
+
+
+@dataclass
+class TrainArgs:
+    task: str
+    num_envs: int | None
+    device: str | None
+    max_iterations: int
+    seed: int
+    run_name: str
+    resume: str | None
+    logger: str
+    log_root: Path
+    overrides: list[str]
+
+
+def parse_args(argv: list[str] | None = None) -> TrainArgs:
+    p = argparse.ArgumentParser(
+        description="Train a hopping policy with rsl-rl PPO.",
+        epilog="Trailing key=value pairs override config fields, e.g. env.reward.w_phase=0 "
+        "ppo.algorithm.learning_rate=3e-4 (see config.json of a run for every key).",
+    )
+    p.add_argument("--task", default="hop_forward", help="task name (see tasks/__init__.py)")
+    p.add_argument("--num-envs", type=int, default=None, help=f"default {CUDA_NUM_ENVS} on CUDA, {CPU_NUM_ENVS} on CPU")
+    p.add_argument("--device", default=None, help="cpu or cuda:K (default: CUDA when available)")
+    p.add_argument("--max-iterations", type=int, default=300, help="PPO iterations")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--run-name", default="run")
+    p.add_argument("--resume", default=None, help="checkpoint (model_*.pt) to continue from")
+    p.add_argument("--logger", choices=("tensorboard", "wandb"), default="tensorboard")
+    p.add_argument("--log-root", type=Path, default=REPO_ROOT / "logs")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    a = p.parse_args(argv)
+    return TrainArgs(
+        a.task, a.num_envs, a.device, a.max_iterations, a.seed, a.run_name, a.resume, a.logger, a.log_root, a.overrides
+    )
+
+
+def default_device() -> str:
+    import torch
+    import warp as wp
+
+    return "cuda:0" if torch.cuda.is_available() and wp.is_cuda_available() else "cpu"
+
+
+def build_configs(args: TrainArgs):
+    """(EnvConfig, PPO dict) of the task with the CLI's settings and overrides applied."""
+    import tasks
+
+    try:
+        env_cfg, ppo_cfg = tasks.load(args.task)
+    except tasks.UnknownTaskError as exc:
+        raise TrainError(str(exc)) from None
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    rank = int(os.environ.get("RANK", "0"))
+    device = args.device or default_device()
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        device = f"cuda:{local_rank}"
+    if args.num_envs is not None and args.num_envs <= 0:
+        raise TrainError(f"--num-envs must be positive, got {args.num_envs}")
+    if args.max_iterations <= 0:
+        raise TrainError(f"--max-iterations must be positive, got {args.max_iterations}")
+    env_cfg.num_envs = args.num_envs or (CPU_NUM_ENVS if device == "cpu" else CUDA_NUM_ENVS)
+    env_cfg.device = device
+    env_cfg.seed = args.seed + rank
+    ppo_cfg["logger"] = args.logger
+    ppo_cfg["seed"] = args.seed + rank
+    ppo_cfg["run_name"] = args.run_name
+    root = {"env": env_cfg, "ppo": ppo_cfg}
+    for item in args.overrides:
+        try:
+            apply_override(root, item)
+        except OverrideError as exc:
+            raise TrainError(str(exc)) from None
+    return root["env"], root["ppo"]
+
+
+def check_checkpoint(path: str) -> dict:
+    """Load a checkpoint on the CPU or raise TrainError; nothing is written."""
+    import torch
+
+    p = Path(path)
+    if not p.is_file():
+        raise TrainError(f"checkpoint not found: {p}")
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise TrainError(f"cannot read checkpoint {p}: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}") from None
+    if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
+        raise TrainError(f"{p} is not an rsl-rl checkpoint (no actor_state_dict)")
+    return ckpt
+
+
+class ProgressPrinter:
+    """Replaces rsl-rl's multi-line console block with one line per iteration."""
+
+    def __init__(self, runner, total_iterations: int, num_envs: int, steps_per_env: int):
+        self.runner = runner
+        self.total = total_iterations
+        self.samples = num_envs * steps_per_env
+        self.t0 = time.time()
+        self.done = 0
+        self._log = runner.logger.log
+        runner.logger.log = self
+
+    def _extra(self, key: str) -> float | None:
+        import torch
+
+        vals = [e[key] for e in self.runner.logger.ep_extras if key in e]
+        vals = [v.reshape(-1).float().cpu() for v in vals if isinstance(v, torch.Tensor) and v.numel()]
+        return float(torch.cat(vals).mean()) if vals else None
+
+    def __call__(self, *, it, collect_time, learn_time, **kw):
+        import statistics
+
+        power, vx_err, apex, contact = (
+            self._extra(k) for k in ("Metrics/power_w", "Metrics/vx_error", "Metrics/apex_error", "Metrics/contact_fraction")
+        )
+        rew = self.runner.logger.rewbuffer
+        with contextlib.redirect_stdout(io.StringIO()):
+            self._log(it=it, collect_time=collect_time, learn_time=learn_time, **kw)
+        self.done += 1
+        elapsed = time.time() - self.t0
+        eta = elapsed / self.done * (self.total - self.done)
+
+        def fmt(v, f):
+            return "-" if v is None else format(v, f)
+
+        print(
+            f"it {it + 1:>5}/{self.total} | {self.samples / (collect_time + learn_time):>8.0f} steps/s "
+            f"(learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
+            f"{fmt(statistics.mean(rew) if len(rew) else None, '8.2f')} | power {fmt(power, '.2f')} W | "
+            f"vx err {fmt(vx_err, '.2f')} m/s | apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | "
+            f"ETA {eta / 60:.1f} min",
+            flush=True,
+        )
+
+
+def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
+    """TorchScript and ONNX policies: observation (.., 18) -> throttle (.., 4) in [0, 1]."""
+    import torch
+
+    from hopnewton.policy import ThrottlePolicy, policy_metadata
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    actor = runner.alg.get_policy()
+    meta = policy_metadata(task, env_cfg)
+    jit_module = ThrottlePolicy(actor.as_jit()).to("cpu").eval()
+    scripted = torch.jit.script(jit_module)
+    jit_path = out_dir / "policy.pt"
+    scripted.save(str(jit_path), _extra_files={"metadata.json": json.dumps(meta)})
+    onnx_module = ThrottlePolicy(actor.as_onnx(verbose=False)).to("cpu").eval()
+    onnx_path = out_dir / "policy.onnx"
+    with contextlib.redirect_stdout(io.StringIO()):
+        torch.onnx.export(
+            onnx_module,
+            (torch.zeros(1, meta["obs_dim"]),),
+            str(onnx_path),
+            input_names=["obs"],
+            output_names=["throttle"],
+            dynamic_axes={"obs": {0: "batch"}, "throttle": {0: "batch"}},
+            opset_version=18,
+            dynamo=False,
+        )
+    (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2))
+    return {"jit": jit_path, "onnx": onnx_path}
+
+
+def train(args: TrainArgs) -> Path | None:
+    env_cfg, ppo_cfg = build_configs(args)
+    if args.resume:
+        check_checkpoint(args.resume)
+    import torch
+    import warp as wp
+
+    wp.config.quiet = True
+    from rsl_rl.runners import OnPolicyRunner
+
+    from hopnewton.env import HopEnv
+
+    torch.manual_seed(ppo_cfg["seed"])
+    rank = int(os.environ.get("RANK", "0"))
+    log_dir = None
+    if rank == 0:
+        stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
+        log_dir = args.log_root / args.task / f"{stamp}_{args.run_name}"
+        log_dir.mkdir(parents=True, exist_ok=False)
+        config = {"task": args.task, "max_iterations": args.max_iterations, "resume": args.resume}
+        config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
+        (log_dir / "config.json").write_text(json.dumps(config, indent=2))
+    env = HopEnv(env_cfg)
+    runner = OnPolicyRunner(env, ppo_cfg, str(log_dir) if log_dir else None, device=env_cfg.device)
+    if args.resume:
+        runner.load(args.resume, map_location=env_cfg.device)
+    if log_dir:
+        print(f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | logs {log_dir}", flush=True)
+    ProgressPrinter(runner, args.max_iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"])
+    runner.learn(num_learning_iterations=args.max_iterations)
+    if log_dir:
+        paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
+        print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
+    return log_dir
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        train(parse_args(argv))
+    except TrainError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return 0

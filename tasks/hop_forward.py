@@ -1,0 +1,12 @@
+"""hop_forward: the paper's full reward; v_x_cmd in [0, 2] m/s, z_tgt in [0.35, 0.65] m."""
+
+from hopnewton.env import EnvConfig
+from tasks.ppo import default_ppo
+
+
+def env_config() -> EnvConfig:
+    return EnvConfig(vx_cmd_range=(0.0, 2.0), z_tgt_range=(0.35, 0.65))
+
+
+def ppo_config() -> dict:
+    return default_ppo()

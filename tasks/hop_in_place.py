@@ -1,0 +1,12 @@
+"""hop_in_place: the full reward with v_x_cmd = 0."""
+
+from hopnewton.env import EnvConfig
+from tasks.ppo import default_ppo
+
+
+def env_config() -> EnvConfig:
+    return EnvConfig(vx_cmd_range=(0.0, 0.0), z_tgt_range=(0.35, 0.65))
+
+
+def ppo_config() -> dict:
+    return default_ppo()
