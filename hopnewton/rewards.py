@@ -20,10 +20,10 @@ import warp as wp
 from hopnewton.motor import NUM_ROTORS
 
 TERM_NAMES: tuple[str, ...] = (
-    "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g)      eq. (5), (9)
-    "naive",  # exp(-lambda_e |z - z_tgt|)                                 height-tracking ablation
-    "phase",  # ReLU(u_bar v_z) [m/s]                                       eq. (7), (10)
-    "eff",  # -sum_i (P_elec_i - P_mech_i) [W]                            eq. (11)
+    "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g); eq. (5), (9)
+    "naive",  # exp(-lambda_e |z - z_tgt|); the height-tracking ablation
+    "phase",  # ReLU(u_bar v_z) [m/s]; eq. (7), (10)
+    "eff",  # -sum_i (P_elec_i - P_mech_i) [W]; eq. (11)
     "vel_track",  # exp(-(v_x - v_x_cmd)^2 / sigma_v^2)
     "lat_vel",  # -v_y^2 [m^2/s^2]
     "yaw_rate",  # -omega_z^2 [rad^2/s^2], world z
@@ -62,7 +62,7 @@ class RewardConfig:
     w_yaw_rate: float = 0.05
     """Yaw-rate penalty [s^2/rad^2]: -0.2 at 2 rad/s (the heading is not observed, only its rate)."""
     w_upright: float = 1.0
-    """Tilt penalty: -(1 - cos tilt), 0.03 at the ~15 deg a forward hop needs, 1 at 90 deg."""
+    """Tilt penalty: -(1 - cos tilt), mild near upright (0.034 at 15 deg of pitch), 1 at 90 deg."""
     w_action_rate: float = 0.05
     """Action-rate penalty: at most 0.2 for a full 0 -> 1 swing of all four rotors, so burst actuation
     (the behaviour the paper reports) stays cheap while chatter is discouraged."""
