@@ -116,7 +116,9 @@ def check_checkpoint(path: str) -> dict:
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=False)
     except Exception as exc:
-        raise TrainError(f"cannot read checkpoint {p}: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}") from None
+        raise TrainError(
+            f"cannot read checkpoint {p}: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
+        ) from None
     if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
         raise TrainError(f"{p} is not an rsl-rl checkpoint (no actor_state_dict)")
     return ckpt
@@ -145,7 +147,8 @@ class ProgressPrinter:
         import statistics
 
         power, vx_err, apex, contact = (
-            self._extra(k) for k in ("Metrics/power_w", "Metrics/vx_error", "Metrics/apex_error", "Metrics/contact_fraction")
+            self._extra(k)
+            for k in ("Metrics/power_w", "Metrics/vx_error", "Metrics/apex_error", "Metrics/contact_fraction")
         )
         rew = self.runner.logger.rewbuffer
         with contextlib.redirect_stdout(io.StringIO()):
@@ -224,7 +227,9 @@ def train(args: TrainArgs) -> Path | None:
     if args.resume:
         runner.load(args.resume, map_location=env_cfg.device)
     if log_dir:
-        print(f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | logs {log_dir}", flush=True)
+        print(
+            f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | logs {log_dir}", flush=True
+        )
     ProgressPrinter(runner, args.max_iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"])
     runner.learn(num_learning_iterations=args.max_iterations)
     if log_dir:

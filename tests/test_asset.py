@@ -47,7 +47,7 @@ def test_missing_file_names_path(tmp_path):
 
 def test_unparsable_file(tmp_path):
     bad = tmp_path / "bad.usda"
-    bad.write_text("#usda 1.0\ndef Xform \"World\" {{{ garbage\n")
+    bad.write_text('#usda 1.0\ndef Xform "World" {{{ garbage\n')
     with pytest.raises(AssetError, match="cannot parse"):
         read_asset(bad)
 

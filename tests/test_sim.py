@@ -48,8 +48,10 @@ def test_passive_drop_matches_spring_mass(sim):
     ref = spring_mass_stance(sim.asset.body_mass_kg, sim.asset.leg_stiffness_n_m, sim.asset.leg_damping_ns_m, v_td)
     stance = (lo[0] - td[0]) * dt
     q_max = q[td[0] : lo[0]].max()
-    print(f"v_td {v_td:.3f} m/s  stance {stance * 1e3:.1f} ms (analytic {ref.duration_s * 1e3:.1f})  "
-          f"max compression {q_max * 1e3:.1f} mm (analytic {ref.max_compression_m * 1e3:.1f})")
+    print(
+        f"v_td {v_td:.3f} m/s  stance {stance * 1e3:.1f} ms (analytic {ref.duration_s * 1e3:.1f})  "
+        f"max compression {q_max * 1e3:.1f} mm (analytic {ref.max_compression_m * 1e3:.1f})"
+    )
     assert stance == pytest.approx(ref.duration_s, rel=0.05)
     assert q_max == pytest.approx(ref.max_compression_m, rel=0.05)
     # Touchdown speed from free fall of the foot (the sim's ground contact starts 1 mm above ground).

@@ -138,9 +138,7 @@ def author(path: Path) -> None:
     frame.AddScaleOp().Set(Gf.Vec3f(*CORE_SIZE_M))
     frame.CreateDisplayColorAttr([Gf.Vec3f(0.15, 0.15, 0.18)])
     _make_collider(frame.GetPrim())
-    UsdShade.MaterialBindingAPI.Apply(frame.GetPrim()).Bind(
-        material, UsdShade.Tokens.weakerThanDescendants, "physics"
-    )
+    UsdShade.MaterialBindingAPI.Apply(frame.GetPrim()).Bind(material, UsdShade.Tokens.weakerThanDescendants, "physics")
 
     a = ARM_M / math.sqrt(2.0)
     for index, (name, sx, sy, spin) in enumerate(ROTORS):
@@ -166,9 +164,7 @@ def author(path: Path) -> None:
     sphere.CreateRadiusAttr(FOOT_RADIUS_M)
     sphere.CreateDisplayColorAttr([Gf.Vec3f(0.1, 0.1, 0.1)])
     _make_collider(sphere.GetPrim())
-    UsdShade.MaterialBindingAPI.Apply(sphere.GetPrim()).Bind(
-        material, UsdShade.Tokens.weakerThanDescendants, "physics"
-    )
+    UsdShade.MaterialBindingAPI.Apply(sphere.GetPrim()).Bind(material, UsdShade.Tokens.weakerThanDescendants, "physics")
     rod = UsdGeom.Cylinder.Define(stage, f"{HOPPER_PATH}/foot/leg_rod")
     rod.CreateRadiusAttr(0.003)
     rod.CreateHeightAttr(LEG_REST_LENGTH_M - CORE_SIZE_M[2] / 2)

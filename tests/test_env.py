@@ -1,0 +1,93 @@
+"""The batched env on the CPU: shapes, rewards against the NumPy reference, resets, bad actions."""
+
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+from hopnewton.env import EnvConfig, HopEnv
+from hopnewton.rewards import reward_terms_np
+
+
+@pytest.fixture(scope="module")
+def env():
+    return HopEnv(EnvConfig(num_envs=4, seed=3))
+
+
+def test_step_shapes_and_reward_matches_reference(env):
+    env.episode_length_buf = torch.zeros(4, dtype=torch.int32)
+    gen = torch.Generator().manual_seed(0)
+    env.step(torch.rand(4, 4, generator=gen) * 2 - 1)
+    throttle_prev = env.throttle.numpy().copy()
+    obs, rew, dones, extras = env.step(torch.rand(4, 4, generator=gen) * 2 - 1)
+    assert obs["policy"].shape == (4, 18) and torch.isfinite(obs["policy"]).all()
+    assert obs["critic"].shape[0] == 4 and torch.isfinite(obs["critic"]).all()
+    assert rew.shape == (4,) and dones.shape == (4,) and extras["time_outs"].dtype == torch.bool
+    assert not dones.any()
+    s = env.sim
+    _, ref = reward_terms_np(
+        s.pos_w.numpy(),
+        s.quat_w.numpy(),
+        s.lin_vel_w.numpy(),
+        s.ang_vel_w.numpy(),
+        env.thrust_mean.numpy(),
+        env.p_elec_mean.numpy(),
+        env.p_mech_mean.numpy(),
+        env.throttle.numpy(),
+        throttle_prev,
+        env.v_x_cmd.numpy(),
+        env.z_tgt.numpy(),
+        env.terminated.numpy(),
+        env.cfg.reward,
+        env.cfg.motor.f_max_n,
+    )
+    np.testing.assert_allclose(rew.numpy(), ref, rtol=1e-4, atol=1e-4)
+    # Returned tensors are copies: a further step must not change them.
+    before = obs["policy"].clone()
+    env.step(torch.zeros(4, 4))
+    torch.testing.assert_close(obs["policy"], before)
+
+
+def test_timed_out_env_is_reset(env):
+    env.episode_length_buf = torch.tensor([env.max_episode_length - 1, 5, 5, 5], dtype=torch.int32)
+    obs, _, dones, extras = env.step(torch.zeros(4, 4))
+    assert dones.tolist() == [1, 0, 0, 0]
+    assert extras["time_outs"].tolist() == [True, False, False, False]
+    assert env.episode_length_buf.tolist()[0] == 0
+    o = obs["policy"][0]
+    lo, hi = env.cfg.init_z_range
+    assert lo <= o[0] <= hi  # z of a fresh initial state
+    assert torch.all(o[11:15] == 0)  # no previous action after a reset
+    assert len(extras["log"]["Episode_Reward/manifold"]) == 1
+
+
+def test_nan_actions_are_counted_and_never_reach_physics(env):
+    env.episode_length_buf = torch.zeros(4, dtype=torch.int32)
+    before = int(env.bad_actions.numpy().sum())
+    actions = torch.zeros(4, 4)
+    actions[1, 2] = float("nan")
+    actions[2, 0] = float("inf")
+    obs, rew, _, _ = env.step(actions)
+    assert int(env.bad_actions.numpy().sum()) - before == 2
+    assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
+    assert env.throttle.numpy()[1, 2] == 0.0
+
+
+def test_nonfinite_state_resets_and_counts(env):
+    env.episode_length_buf = torch.zeros(4, dtype=torch.int32)
+    q = np.tile(np.array([0, 0, 0.4, 0, 0, 0, 1, 0], np.float32), (4, 1))
+    q[3, 2] = np.nan
+    mask = wp.array(np.array([False, False, False, True]), dtype=wp.bool)
+    env.sim.reset(mask, wp.array(q, dtype=float), wp.array(np.zeros((4, 7), np.float32), dtype=float))
+    before = int(env.nonfinite.numpy()[3])
+    obs, _, dones, extras = env.step(torch.zeros(4, 4))
+    assert dones[3] == 1 and not extras["time_outs"][3]
+    assert int(env.nonfinite.numpy()[3]) == before + 1
+    assert torch.isfinite(obs["policy"]).all()
+    obs, _, _, _ = env.step(torch.zeros(4, 4))
+    assert torch.isfinite(obs["policy"]).all()
+
+
+def test_bad_env_config():
+    with pytest.raises(ValueError, match="num_envs"):
+        EnvConfig(num_envs=0)
