@@ -43,6 +43,11 @@ class TrainArgs:
     logger: str
     log_root: Path
     overrides: list[str]
+    time_limit_s: float | None = None
+
+
+class _TimeUp(Exception):
+    """Raised after the iteration that crossed ``--time-limit-s``; training then ends normally."""
 
 
 def parse_args(argv: list[str] | None = None) -> TrainArgs:
@@ -60,10 +65,23 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
     p.add_argument("--resume", default=None, help="checkpoint (model_*.pt) to continue from")
     p.add_argument("--logger", choices=("tensorboard", "wandb"), default="tensorboard")
     p.add_argument("--log-root", type=Path, default=REPO_ROOT / "logs")
+    p.add_argument(
+        "--time-limit-s", type=float, default=None, help="stop (save, export) after the iteration that crosses this"
+    )
     p.add_argument("overrides", nargs="*", metavar="key=value")
     a = p.parse_args(argv)
     return TrainArgs(
-        a.task, a.num_envs, a.device, a.max_iterations, a.seed, a.run_name, a.resume, a.logger, a.log_root, a.overrides
+        a.task,
+        a.num_envs,
+        a.device,
+        a.max_iterations,
+        a.seed,
+        a.run_name,
+        a.resume,
+        a.logger,
+        a.log_root,
+        a.overrides,
+        a.time_limit_s,
     )
 
 
@@ -127,8 +145,9 @@ def check_checkpoint(path: str) -> dict:
 class ProgressPrinter:
     """Replaces rsl-rl's multi-line console block with one line per iteration."""
 
-    def __init__(self, runner, total_iterations: int, num_envs: int, steps_per_env: int):
+    def __init__(self, runner, total_iterations: int, num_envs: int, steps_per_env: int, time_limit_s=None):
         self.runner = runner
+        self.time_limit_s = time_limit_s
         self.total = total_iterations
         self.samples = num_envs * steps_per_env
         self.t0 = time.time()
@@ -168,6 +187,9 @@ class ProgressPrinter:
             f"ETA {eta / 60:.1f} min",
             flush=True,
         )
+        if self.time_limit_s is not None and elapsed > self.time_limit_s and self.done < self.total:
+            print(f"[hopnewton] time limit {self.time_limit_s:.0f} s reached after {self.done} iterations", flush=True)
+            raise _TimeUp
 
 
 def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
@@ -230,8 +252,13 @@ def train(args: TrainArgs) -> Path | None:
         print(
             f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | logs {log_dir}", flush=True
         )
-    ProgressPrinter(runner, args.max_iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"])
-    runner.learn(num_learning_iterations=args.max_iterations)
+    ProgressPrinter(runner, args.max_iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"], args.time_limit_s)
+    try:
+        runner.learn(num_learning_iterations=args.max_iterations)
+    except _TimeUp:
+        if log_dir:
+            runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
+            runner.logger.stop_logging_writer()
     if log_dir:
         paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
