@@ -76,7 +76,7 @@ class EnvConfig:
     """Terminate when the body z axis is tilted more than this from vertical."""
     min_body_height_m: float = 0.025
     """Terminate when the body COM is below this (the frame is on the ground)."""
-    max_height_m: float = 3.0
+    max_height_m: float = 2.0
     max_lateral_m: float = 5.0
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -582,6 +582,7 @@ class HopEnv:
                 self.v_x_cmd,
                 self.z_tgt,
                 self.terminated,
+                s.contact,
                 self._weights,
             ],
             [self.terms, self.reward],

@@ -70,6 +70,13 @@ class RewardConfig:
     """Per-step survival bonus; off because the manifold term is already a bounded positive per-step reward."""
     w_termination: float = 5.0
     """Penalty for a failure termination (crash, tilt-over, out of bounds); timeouts are not penalized."""
+    phase_stance_only: bool = True
+    """Pay the phase term only while the foot is on the ground. The paper's eq. (10) has no gate, but its stated
+    intent is energy injection "strictly during stance"; ungated, PPO farms ReLU(u_bar v_z) by climbing under full
+    thrust with no ground contact (docs/TRAINING.md, measured). False gives the paper's exact formula."""
+    phase_below_manifold_only: bool = True
+    """Pay the phase term only while the specific energy is below the target (E < z_tgt): injected work is rewarded
+    only where it moves the state toward the manifold, so it can never pay to overshoot it."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -97,6 +104,8 @@ class RewardWeights:
     """Maximum thrust of one rotor [N] (MotorConfig.f_max_n), normalizes u_bar."""
     g: wp.float32
     """Gravity [m/s^2] of the specific energy E = z + v_z^2 / (2 g)."""
+    phase_stance_only: wp.int32
+    phase_below_manifold_only: wp.int32
 
 
 def reward_weights(cfg: RewardConfig, f_max_n: float, g: float = 9.81) -> RewardWeights:
@@ -109,6 +118,8 @@ def reward_weights(cfg: RewardConfig, f_max_n: float, g: float = 9.81) -> Reward
     rw.sigma_v = cfg.sigma_v
     rw.f_max_n = f_max_n
     rw.g = g
+    rw.phase_stance_only = int(cfg.phase_stance_only)
+    rw.phase_below_manifold_only = int(cfg.phase_below_manifold_only)
     return rw
 
 
@@ -147,6 +158,19 @@ def phase_term(u_bar: wp.float32, v_z: wp.float32) -> wp.float32:
 
 
 @wp.func
+def phase_gate(
+    contact: wp.int32, energy: wp.float32, z_tgt: wp.float32, stance_only: wp.int32, below_only: wp.int32
+) -> wp.float32:
+    """1 where the phase term is paid (see RewardConfig.phase_stance_only / phase_below_manifold_only), else 0."""
+    gate = wp.float32(1.0)
+    if stance_only != 0 and contact == 0:
+        gate = 0.0
+    if below_only != 0 and energy >= z_tgt:
+        gate = 0.0
+    return gate
+
+
+@wp.func
 def vel_track_term(v_x: wp.float32, v_x_cmd: wp.float32, sigma_v: wp.float32) -> wp.float32:
     """exp(-(v_x - v_x_cmd)^2 / sigma_v^2) in (0, 1]."""
     err = v_x - v_x_cmd
@@ -173,6 +197,7 @@ def reward_terms_kernel(
     v_x_cmd: wp.array[wp.float32],
     z_tgt: wp.array[wp.float32],
     terminated: wp.array[wp.int32],
+    contact: wp.array[wp.int32],
     weights: RewardWeights,
     terms_out: wp.array2d[wp.float32],
     reward_out: wp.array[wp.float32],
@@ -181,7 +206,7 @@ def reward_terms_kernel(
 
     thrust_mean_n, p_elec_mean_w, p_mech_mean_w (N, 4): control-step means of the motor substeps [N, W, W].
     throttle, throttle_prev (N, 4): this and the previous step's sanitized actions. terminated (N,): 1 on a
-    failure termination this step, 0 otherwise (also 0 on timeouts).
+    failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate).
     """
     env = wp.tid()
     z = pos_w[env][2]
@@ -202,7 +227,14 @@ def reward_terms_kernel(
     t = TermVec(
         manifold_term(z, v[2], z_tgt[env], weights.lambda_e, weights.g),
         naive_term(z, z_tgt[env], weights.lambda_e),
-        phase_term(u_bar, v[2]),
+        phase_term(u_bar, v[2])
+        * phase_gate(
+            contact[env],
+            specific_energy(z, v[2], weights.g),
+            z_tgt[env],
+            weights.phase_stance_only,
+            weights.phase_below_manifold_only,
+        ),
         -p_waste,
         vel_track_term(v[0], v_x_cmd[env], weights.sigma_v),
         -v[1] * v[1],
@@ -230,6 +262,7 @@ def reward_terms(
     v_x_cmd: wp.array,
     z_tgt: wp.array,
     terminated: wp.array,
+    contact: wp.array,
     weights: RewardWeights,
     terms_out: wp.array,
     reward_out: wp.array,
@@ -251,6 +284,7 @@ def reward_terms(
             v_x_cmd,
             z_tgt,
             terminated,
+            contact,
             weights,
         ],
         outputs=[terms_out, reward_out],
@@ -259,6 +293,16 @@ def reward_terms(
 
 
 # ----------------------------------------------------------------------------------- float64 NumPy reference
+
+
+def phase_gate_np(contact: np.ndarray, energy: np.ndarray, z_tgt: np.ndarray, cfg: RewardConfig) -> np.ndarray:
+    """Reference of ``phase_gate``: 1.0 where the phase term is paid."""
+    gate = np.ones_like(energy)
+    if cfg.phase_stance_only:
+        gate = np.where(np.asarray(contact) != 0, gate, 0.0)
+    if cfg.phase_below_manifold_only:
+        gate = np.where(energy < z_tgt, gate, 0.0)
+    return gate
 
 
 def reward_terms_np(
@@ -274,6 +318,7 @@ def reward_terms_np(
     v_x_cmd: np.ndarray,
     z_tgt: np.ndarray,
     terminated: np.ndarray,
+    contact: np.ndarray,
     cfg: RewardConfig,
     f_max_n: float,
     g: float = 9.81,
@@ -296,7 +341,7 @@ def reward_terms_np(
     by_name = {
         "manifold": np.exp(-cfg.lambda_e * (energy - z_tgt) ** 2),
         "naive": np.exp(-cfg.lambda_e * np.abs(z - z_tgt)),
-        "phase": np.maximum(u_bar * v_z, 0.0),
+        "phase": np.maximum(u_bar * v_z, 0.0) * phase_gate_np(contact, energy, z_tgt, cfg),
         "eff": -p_waste,
         "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2) / cfg.sigma_v**2),
         "lat_vel": -(v_y**2),

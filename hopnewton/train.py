@@ -44,6 +44,7 @@ class TrainArgs:
     log_root: Path
     overrides: list[str]
     time_limit_s: float | None = None
+    ppo_preset: str = "task"
 
 
 class _TimeUp(Exception):
@@ -68,6 +69,12 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
     p.add_argument(
         "--time-limit-s", type=float, default=None, help="stop (save, export) after the iteration that crosses this"
     )
+    p.add_argument(
+        "--ppo-preset",
+        choices=("task", "paper"),
+        default="task",
+        help="task: the task's PPO config (GPU-scale default); paper: Table II mapped onto rsl-rl (tasks/ppo.py)",
+    )
     p.add_argument("overrides", nargs="*", metavar="key=value")
     a = p.parse_args(argv)
     return TrainArgs(
@@ -82,6 +89,7 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         a.log_root,
         a.overrides,
         a.time_limit_s,
+        a.ppo_preset,
     )
 
 
@@ -110,6 +118,10 @@ def build_configs(args: TrainArgs):
     if args.max_iterations <= 0:
         raise TrainError(f"--max-iterations must be positive, got {args.max_iterations}")
     env_cfg.num_envs = args.num_envs or (CPU_NUM_ENVS if device == "cpu" else CUDA_NUM_ENVS)
+    if args.ppo_preset == "paper":
+        from tasks.ppo import paper_ppo
+
+        ppo_cfg = paper_ppo(env_cfg.num_envs)
     env_cfg.device = device
     env_cfg.seed = args.seed + rank
     ppo_cfg["logger"] = args.logger

@@ -38,6 +38,7 @@ def test_step_shapes_and_reward_matches_reference(env):
         env.v_x_cmd.numpy(),
         env.z_tgt.numpy(),
         env.terminated.numpy(),
+        env.sim.contact.numpy(),
         env.cfg.reward,
         env.cfg.motor.f_max_n,
     )

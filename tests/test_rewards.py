@@ -46,6 +46,7 @@ def random_inputs(rng, n):
         "v_x_cmd": rng.uniform(0.0, 2.0, size=n),
         "z_tgt": rng.uniform(0.2, 0.6, size=n),
         "terminated": rng.integers(0, 2, size=n).astype(np.int32),
+        "contact": rng.integers(0, 2, size=n).astype(np.int32),
     }
 
 
@@ -64,6 +65,7 @@ def upright_inputs(n, **overrides):
         "v_x_cmd": np.zeros(n),
         "z_tgt": np.full(n, 0.4),
         "terminated": np.zeros(n, dtype=np.int32),
+        "contact": np.ones(n, dtype=np.int32),
     }
     inputs.update(overrides)
     return inputs
@@ -76,7 +78,7 @@ def as_float32(inputs):
 def run_kernel(inputs, cfg):
     inputs = as_float32(inputs)
     n = len(inputs["z_tgt"])
-    dtypes = {"pos_w": wp.vec3, "quat_w": wp.quat, "lin_vel_w": wp.vec3, "ang_vel_w": wp.vec3, "terminated": wp.int32}
+    dtypes = {"pos_w": wp.vec3, "quat_w": wp.quat, "lin_vel_w": wp.vec3, "ang_vel_w": wp.vec3, "terminated": wp.int32, "contact": wp.int32}
     arrays = {k: wp.array(v, dtype=dtypes.get(k, wp.float32), device=DEVICE) for k, v in inputs.items()}
     terms = wp.zeros((n, NUM_TERMS), dtype=wp.float32, device=DEVICE)
     reward = wp.zeros(n, dtype=wp.float32, device=DEVICE)
@@ -167,7 +169,7 @@ def test_manifold_rewards_the_energy_level_not_the_height():
 
 
 def test_phase_pays_only_for_thrust_along_the_vertical_velocity():
-    """u = 0 and u = 1 on all rotors, v_z of both signs, upright and upside down."""
+    """The paper's ungated eq. (10): u = 0 and u = 1 on all rotors, v_z of both signs, upright and upside down."""
     f = np.full((1, 4), F_MAX)
     cases = [  # (thrust, v_z, quat, expected phase)
         (f, 2.0, [0.0, 0.0, 0.0, 1.0], 2.0),  # u_bar = 1, pushing up while moving up
@@ -183,8 +185,28 @@ def test_phase_pays_only_for_thrust_along_the_vertical_velocity():
         lin_vel_w=np.array([[0.0, 0.0, c[1]] for c in cases]),
         quat_w=np.array([c[2] for c in cases]),
     )
-    terms, _, terms_ref, _ = run_both(inputs)
+    paper = RewardConfig(phase_stance_only=False, phase_below_manifold_only=False)
+    terms, _, terms_ref, _ = run_both(inputs, paper)
     np.testing.assert_allclose(terms_ref[:, COL["phase"]], [c[3] for c in cases], **HAND_TOL)
+
+
+@pytest.mark.parametrize(
+    ("stance_only", "below_only", "expected"),
+    [(False, False, [1, 1, 1, 1]), (True, False, [1, 0, 1, 0]), (False, True, [1, 1, 0, 0]), (True, True, [1, 0, 0, 0])],
+)
+def test_phase_gate(stance_only, below_only, expected):
+    """Full thrust, v_z = 1 m/s, z = 0.3 m (E = 0.351 m): contact on/off, target above/below E."""
+    f = np.full((4, 4), F_MAX)
+    inputs = upright_inputs(
+        4,
+        thrust_mean_n=f,
+        lin_vel_w=np.tile([0.0, 0.0, 1.0], (4, 1)),
+        contact=np.array([1, 0, 1, 0], dtype=np.int32),
+        z_tgt=np.array([0.4, 0.4, 0.3, 0.3]),
+    )
+    cfg = RewardConfig(phase_stance_only=stance_only, phase_below_manifold_only=below_only)
+    terms, _, terms_ref, _ = run_both(inputs, cfg)
+    np.testing.assert_allclose(terms_ref[:, COL["phase"]], expected, **HAND_TOL)
 
 
 def test_penalties_on_simple_states():
