@@ -382,45 +382,76 @@ class TouchdownSim:
         return self.states[self.window_steps].joint_qd.numpy().astype(np.float64)
 
     def qdot_jacobian(self, v_td_m_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Tape J_xi = d qdot+/d(kd, m_b), shape (7, 2), and qdot+ (7,). One backward pass per row."""
+        """Tape J_xi = d qdot+/d(kd, m_b), shape (7, 2), and qdot+ (7,).
+
+        One fresh forward recording per row: a Warp backward pass replays the solver's atomic
+        accumulations (contact wrenches, joint forces) into their forward buffers, so a second
+        backward pass over the same tape would read corrupted values.
+        """
         q0, qd0 = self.touchdown_state(v_td_m_s)
-        tape = wp.Tape()
-        with tape:
-            self.rollout(q0, qd0, self.window_steps)
         out = self.states[self.window_steps].joint_qd
-        qdot_plus = out.numpy().astype(np.float64)
         jac = np.zeros((7, 2))
+        qdot_plus = np.zeros(7)
         for row in range(7):
+            tape = wp.Tape()
+            with tape:
+                self.rollout(q0, qd0, self.window_steps)
+            qdot_plus = out.numpy().astype(np.float64)
             seed = np.zeros(7, np.float32)
             seed[row] = 1.0
             tape.backward(grads={out: wp.array(seed, dtype=float, device=self.device)})
             jac[row] = self.param_grads()
             tape.zero()
-        tape.reset()
+            tape.reset()
         return jac, qdot_plus
 
-    def foot_rebound_restitution(self, v_td_m_s: float, max_s: float = 0.01) -> float:
-        """Measured e: foot vertical speed when it first leaves the ground, over v_td (coupled to the leg)."""
-        q0, qd0 = self.touchdown_state(v_td_m_s)
-        n = min(self.max_steps, int(round(max_s / self.cfg.dt_s)))
-        r = self.inertia.foot_radius_m
-        result = {"e": math.nan}
+    def isolated_foot_restitution(self, kd_ns_m: float) -> tuple[float, float]:
+        """Simulated restitution e_sim of the foot alone and de_sim/dkd [1/(N s/m)] from the tape.
 
-        def check(i, s):
-            if i > 0 and math.isnan(result["e"]):
-                z = s.body_q.numpy()[self.foot][2]
-                if z - r > 0.0:
-                    result["e"] = float(s.body_qd.numpy()[self.foot][2]) / v_td_m_s
-
-        self.rollout(q0, qd0, n, on_step=check)
-        return result["e"]
+        The same model, step and contact, with the leg spring, leg damper and gravity switched off,
+        so the foot meets the ground as a free 10 g mass (the body floats on, untouched). e_sim is
+        the foot's vertical speed after it has left the ground over the touchdown speed; it is the
+        discrete-time (dt_s) counterpart of ``restitution_from_kd``.
+        """
+        model = self.model
+        saved = {name: getattr(model, name).numpy().copy() for name in ("joint_stiffness", "joint_damping", "gravity")}
+        body_mass = float(model.body_mass.numpy()[self.body])
+        self.set_params(kd_ns_m, body_mass)
+        k = saved["joint_stiffness"].copy()
+        k[LEG_DOF] = 0.0
+        b = saved["joint_damping"].copy()
+        b[LEG_DOF] = 0.0
+        model.joint_stiffness.assign(k)
+        model.joint_damping.assign(b)
+        model.gravity.assign(np.zeros_like(saved["gravity"]))
+        t_c = isolated_contact_duration(kd_ns_m, self.cfg.contact_ke_n_m, self.inertia.foot_mass_kg)
+        n = min(self.max_steps, int(math.ceil(1.5 * t_c / self.cfg.dt_s)))
+        v_td = 1.0
+        q0, qd0 = self.touchdown_state(v_td)
+        tape = wp.Tape()
+        with tape:
+            self.rollout(q0, qd0, n)
+        out = self.states[n].joint_qd
+        qd = out.numpy()
+        seed = np.zeros(7, np.float32)
+        seed[2] = seed[LEG_DOF] = 1.0 / v_td  # foot vertical velocity = vz_b + qdot_leg at zero tilt
+        tape.backward(grads={out: wp.array(seed, dtype=float, device=self.device)})
+        de_dkd = float(self.param_grads()[0])
+        tape.zero()
+        tape.reset()
+        for name, value in saved.items():
+            getattr(model, name).assign(value)
+        foot_z = self.states[n].body_q.numpy()[self.foot][2]
+        if foot_z - self.inertia.foot_radius_m <= 0.0:
+            raise RuntimeError("isolated foot still in contact at the end of the restitution run")
+        return float(qd[2] + qd[LEG_DOF]) / v_td, de_dkd
 
 
 # ----------------------------------------------------------------------------------------------
 # Experiments
 
 
-def impact_point(sim: TouchdownSim, leg_k_n_m: float, v_td_m_s: float, fd_rel_step: float = 0.01) -> dict:
+def impact_point(sim: TouchdownSim, leg_k_n_m: float, v_td_m_s: float, fd_rel_step: float = 0.05) -> dict:
     """J_xi at one (leg stiffness, touchdown speed): tape, central FD, eq. (1); conditioning; timing."""
     cfg = sim.cfg
     _check_positive("leg stiffness", leg_k_n_m)
@@ -441,15 +472,14 @@ def impact_point(sim: TouchdownSim, leg_k_n_m: float, v_td_m_s: float, fd_rel_st
             outs.append(sim.qdot_after(v_td_m_s))
         jac_fd[:, col] = (outs[0] - outs[1]) / (2.0 * h)
     sim.set_params(kd0, m0, leg_k_n_m)
-    e_meas = sim.foot_rebound_restitution(v_td_m_s)
+    e_sim, de_sim_dkd = sim.isolated_foot_restitution(kd0)
 
-    # eq. (1) with e from the penalty-law closed form on the foot; kd column through de/dkd.
+    # eq. (1) at touchdown, e from the simulated isolated-foot contact; kd column through de_sim/dkd.
     m_f, ke = sim.inertia.foot_mass_kg, cfg.contact_ke_n_m
     e_iso = restitution_from_kd(kd0, ke, m_f)
     qdot_minus = np.array([0.0, 0.0, -v_td_m_s, 0.0, 0.0, 0.0, 0.0])
-    jac_eq1_e = saltation_jacobian(sim.inertia, e_iso, qdot_minus)
-    jac_eq1 = jac_eq1_e * np.array([drestitution_dkd(kd0, ke, m_f), 1.0])
-    qdot_plus_eq1 = saltation_matrix(sim.inertia, e_iso) @ qdot_minus
+    jac_eq1 = saltation_jacobian(sim.inertia, e_sim, qdot_minus) * np.array([de_sim_dkd, 1.0])
+    qdot_plus_eq1 = saltation_matrix(sim.inertia, e_sim) @ qdot_minus
 
     scale = np.array([kd0, m0]) / v_td_m_s  # relative sensitivity: d(qdot+/v_td) / d ln(xi)
     rel = jac_tape * scale
@@ -472,7 +502,9 @@ def impact_point(sim: TouchdownSim, leg_k_n_m: float, v_td_m_s: float, fd_rel_st
         "cond_J_eq1_rel": condition_number(jac_eq1 * scale),
         "norm_J_rel": float(np.linalg.norm(rel, 2)),
         "e_iso": e_iso,
-        "e_measured_foot": e_meas,
+        "e_sim": e_sim,
+        "de_sim_dkd": de_sim_dkd,
+        "de_iso_dkd": drestitution_dkd(kd0, ke, m_f),
         "tape_time_s": t_tape,
     }
 
@@ -490,12 +522,12 @@ class IdentConfig:
     true_body_mass_kg: float = 0.095
     guess_kd_ns_m: float = 14.0
     guess_body_mass_kg: float = 0.075
-    v_td_m_s: float = 1.5
+    v_td_m_s: float = 2.0
     duration_s: float = 0.08
     sample_every: int = 4
     """Measurement every this many steps (4 x 0.25 ms = 1 kHz motion capture)."""
-    noise_m: float = 5.0e-4
-    """Gaussian noise std on every measured height [m]."""
+    noise_m: float = 1.0e-4
+    """Gaussian noise std on every measured height [m] (0.1 mm, a good motion-capture system)."""
     seeds: list[int] = field(default_factory=lambda: [0])
     max_iter: int = 60
 
@@ -567,6 +599,27 @@ class HeightFit:
         return value, grad
 
 
+def height_crlb(fit: HeightFit, xi: np.ndarray, noise_m: float, rel_step: float = 0.02) -> dict:
+    """Cramer-Rao bound on the relative std of (kd, m_b) from the height measurements.
+
+    Uses a central finite-difference Jacobian of the heights in ln(xi) (4 forward runs): the tape gives
+    gradients of scalars, and one backward per measurement would cost more than this.
+    """
+    cols = []
+    for i in range(2):
+        h = rel_step * xi[i]
+        outs = []
+        for sign in (+1.0, -1.0):
+            a = np.array(xi, dtype=np.float64)
+            a[i] += sign * h
+            outs.append(fit.heights(float(a[0]), float(a[1])).ravel())
+        cols.append((outs[0] - outs[1]) / (2.0 * h) * xi[i])
+    jac = np.stack(cols, axis=1)
+    cov = np.linalg.inv(jac.T @ jac / noise_m**2)
+    std = np.sqrt(np.diag(cov))
+    return {"kd": float(std[0]), "m_b": float(std[1]), "corr": float(cov[0, 1] / (std[0] * std[1]))}
+
+
 def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
     """Recover (kd, m_b) from noisy heights of a simulated touchdown+stance by L-BFGS with tape gradients.
 
@@ -590,7 +643,7 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         history = []
         t0 = time.perf_counter()
 
-        def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        def objective(theta: np.ndarray, z_meas=z_meas, history=history) -> tuple[float, np.ndarray]:
             xi = guess * np.exp(theta)
             value, grad = fit.loss_and_grad(float(xi[0]), float(xi[1]), z_meas)
             history.append({"kd": float(xi[0]), "m_b": float(xi[1]), "nll_per_meas": value / n_meas})
@@ -601,7 +654,9 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
             np.zeros(2),
             jac=True,
             method="L-BFGS-B",
-            options={"maxiter": icfg.max_iter, "ftol": 1e-12, "gtol": 1e-8},
+            bounds=[(-1.0, 1.0), (-1.0, 1.0)],
+            # the float32 objective is resolved to ~1e-7 relative: tighter tolerances only add line searches
+            options={"maxiter": icfg.max_iter, "ftol": 1e-9, "gtol": 1e-7},
         )
         xi_hat = guess * np.exp(res.x)
         rel_err = (xi_hat - truth) / truth
@@ -623,6 +678,7 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
                 "history": history,
             }
         )
+    crlb = height_crlb(fit, truth, icfg.noise_m)
     sim.set_params(sim.cfg.contact_kd_ns_m, sim.nominal_body_mass_kg)
     e_true = restitution_from_kd(icfg.true_kd_ns_m, sim.cfg.contact_ke_n_m, sim.inertia.foot_mass_kg)
     return {
@@ -632,6 +688,237 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         "n_steps": fit.n_steps,
         "z_true": z_true.tolist(),
         "runs": runs,
+        "crlb_rel_std": crlb,
         "max_abs_rel_err_kd": max(abs(r["rel_err_kd"]) for r in runs),
         "max_abs_rel_err_m_b": max(abs(r["rel_err_m_b"]) for r in runs),
     }
+
+
+def leg_spring_check(sim: TouchdownSim, v_td_m_s: float = 1.0, duration_s: float = 0.08) -> dict:
+    """Check that the imported leg spring acts in Featherstone: peak stance compression vs a spring-mass.
+
+    Reference: the body mass m_b on the leg spring k under gravity with the foot held on the ground,
+    q_max = m g / k + sqrt((m g / k)^2 + m v^2 / k), reached at t = (pi/2 + atan(m g / (k v / omega))) / omega.
+    The simulated foot bounces and sinks a little, so agreement within a few percent is expected.
+    """
+    k = float(sim.model.joint_stiffness.numpy()[LEG_DOF])
+    m = float(sim.model.body_mass.numpy()[sim.body])
+    g = float(-sim.model.gravity.numpy()[0][2])
+    n = min(sim.max_steps, int(round(duration_s / sim.cfg.dt_s)))
+    q0, qd0 = sim.touchdown_state(v_td_m_s)
+    leg_q = []
+    sim.rollout(q0, qd0, n, on_step=lambda i, s: leg_q.append(float(s.joint_q.numpy()[LEG_DOF + 1])))
+    leg_q = np.array(leg_q)
+    omega = math.sqrt(k / m)
+    x_s = m * g / k
+    q_max_ref = x_s + math.sqrt(x_s**2 + m * v_td_m_s**2 / k)
+    t_max_ref = (0.5 * math.pi + math.atan(x_s * omega / v_td_m_s)) / omega
+    i_max = int(np.argmax(leg_q))
+    return {
+        "leg_k_n_m": k,
+        "body_mass_kg": m,
+        "v_td_m_s": v_td_m_s,
+        "q_max_sim_m": float(leg_q[i_max]),
+        "q_max_spring_mass_m": q_max_ref,
+        "t_max_sim_s": i_max * sim.cfg.dt_s,
+        "t_max_spring_mass_s": t_max_ref,
+        "peak_reached": bool(i_max < len(leg_q) - 1),
+    }
+
+
+QUICK = {"leg_k_n_m": [25.0, 75.0, 1000.0], "v_td_m_s": [1.0, 3.0], "seeds": [0], "id_duration_s": 0.06}
+FULL = {
+    "leg_k_n_m": [25.0, 50.0, 75.0, 150.0, 300.0, 600.0, 1000.0, 3000.0, 10000.0],
+    "v_td_m_s": [0.5, 1.0, 2.0, 3.0],
+    "seeds": [0, 1, 2, 3, 4],
+    "id_duration_s": 0.08,
+}
+
+
+def run_study(
+    quick: bool = False,
+    device: str = "cpu",
+    leg_k_n_m: list[float] | None = None,
+    v_td_m_s: list[float] | None = None,
+    seeds: list[int] | None = None,
+    log=print,
+) -> dict:
+    """The whole experiment: sweep J_xi over (k, v_td), gradient checks, eq. (1), identification."""
+    preset = QUICK if quick else FULL
+    leg_k_n_m = list(preset["leg_k_n_m"] if leg_k_n_m is None else leg_k_n_m)
+    v_td_m_s = list(preset["v_td_m_s"] if v_td_m_s is None else v_td_m_s)
+    seeds = list(preset["seeds"] if seeds is None else seeds)
+    for k in leg_k_n_m:
+        _check_positive("leg stiffness", k)
+    for v in v_td_m_s:
+        _check_positive("touchdown velocity", v)
+    if not leg_k_n_m or not v_td_m_s or not seeds:
+        raise ValueError("need at least one leg stiffness, one touchdown velocity and one seed")
+    t_start = time.perf_counter()
+    cfg = ImpactConfig(device=device)
+    icfg = IdentConfig(seeds=seeds, duration_s=preset["id_duration_s"])
+    n_max = int(round(max(icfg.duration_s, 0.08) / cfg.dt_s))
+    sim = TouchdownSim(cfg, max_steps=n_max)
+    nominal_k = sim.nominal_leg_k_n_m
+    e_sim, de_sim = sim.isolated_foot_restitution(cfg.contact_kd_ns_m)
+    m_f = sim.inertia.foot_mass_kg
+    restitution = {
+        "kd_ns_m": cfg.contact_kd_ns_m,
+        "contact_ke_n_m": cfg.contact_ke_n_m,
+        "foot_mass_kg": m_f,
+        "zeta": damping_ratio(cfg.contact_kd_ns_m, cfg.contact_ke_n_m, m_f),
+        "e_closed_form": restitution_from_kd(cfg.contact_kd_ns_m, cfg.contact_ke_n_m, m_f),
+        "e_sim": e_sim,
+        "de_sim_dkd": de_sim,
+        "de_closed_form_dkd": drestitution_dkd(cfg.contact_kd_ns_m, cfg.contact_ke_n_m, m_f),
+        "isolated_contact_duration_s": isolated_contact_duration(cfg.contact_kd_ns_m, cfg.contact_ke_n_m, m_f),
+    }
+    log(f"restitution: e_sim={e_sim:.4f} (closed form {restitution['e_closed_form']:.4f}) at kd={cfg.contact_kd_ns_m}")
+    sim.set_params(cfg.contact_kd_ns_m, sim.nominal_body_mass_kg, nominal_k)
+    spring = leg_spring_check(sim)
+    log(f"leg spring: q_max {spring['q_max_sim_m']:.4f} m (spring-mass {spring['q_max_spring_mass_m']:.4f} m)")
+
+    sweep = []
+    for k in leg_k_n_m:
+        for v in v_td_m_s:
+            row = impact_point(sim, k, v)
+            sweep.append(row)
+            log(
+                f"k={k:7.1f} N/m v={v:.2f} m/s  cond={row['cond_J_rel']:8.2f}  "
+                f"tape-vs-FD err kd {row['tape_vs_fd_rel_err'][0]:.2e} m {row['tape_vs_fd_rel_err'][1]:.2e}  "
+                f"tape-vs-eq1 kd {row['tape_vs_eq1_rel_err'][0]:.3f}"
+            )
+    sim.set_params(cfg.contact_kd_ns_m, sim.nominal_body_mass_kg, nominal_k)
+
+    dt_check = []
+    if not quick:
+        fine = TouchdownSim(ImpactConfig(device=device, dt_s=1.0e-4), max_steps=64)
+        for k in (nominal_k, 1000.0):
+            row = impact_point(fine, k, 1.0)
+            row["dt_s"] = 1.0e-4
+            dt_check.append(row)
+            log(f"dt=0.1 ms k={k:.0f}: cond={row['cond_J_rel']:.2f} e_sim={row['e_sim']:.4f}")
+
+    ident = identify(sim, icfg)
+    log(
+        f"identification: max |rel err| kd {ident['max_abs_rel_err_kd']:.4f}, m_b {ident['max_abs_rel_err_m_b']:.4f} "
+        f"(CRLB std {ident['crlb_rel_std']['kd']:.4f}, {ident['crlb_rel_std']['m_b']:.4f})"
+    )
+    ident_noisy = None
+    if not quick:
+        noisy = IdentConfig(seeds=[0], duration_s=icfg.duration_s, noise_m=5.0e-4)
+        ident_noisy = identify(sim, noisy)
+        log(f"identification at 0.5 mm noise: rel err kd {ident_noisy['runs'][0]['rel_err_kd']:.4f}")
+
+    return {
+        "mode": "quick" if quick else "full",
+        "config": asdict(cfg),
+        "definitions": {
+            "qdot": list(QDOT_NAMES),
+            "xi": ["contact damping kd [N s/m] (foot and ground)", "body mass m_b [kg]"],
+            "qdot_plus": f"joint_qd {cfg.window_s * 1e3:.1f} ms after touchdown",
+            "J_rel": "d(qdot+/v_td)/d ln(xi): columns scaled by nominal (kd, m_b), rows by 1/v_td",
+            "cond": "sigma_max/sigma_min of J_rel (7x2)",
+            "eq1": "Delta = I - M^-1 J_c^T Lambda (I+E) J_c with e = e_sim, kd column via de_sim/dkd",
+        },
+        "nominal": {"leg_k_n_m": nominal_k, "body_mass_kg": sim.nominal_body_mass_kg},
+        "restitution": restitution,
+        "leg_spring_check": spring,
+        "sweep": sweep,
+        "dt_check": dt_check,
+        "identification": ident,
+        "identification_0p5mm": ident_noisy,
+        "runtime_s": time.perf_counter() - t_start,
+    }
+
+
+def make_figures(results: dict, fig_dir: str | Path) -> list[str]:
+    """Write sensitivity_condition.png, sensitivity_gradcheck.png and sensitivity_identification.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    sweep = results["sweep"]
+    vs = sorted({r["v_td_m_s"] for r in sweep})
+    paths = []
+
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for v in vs:
+        rows = sorted((r for r in sweep if r["v_td_m_s"] == v), key=lambda r: r["leg_k_n_m"])
+        ax[0].loglog([r["leg_k_n_m"] for r in rows], [r["cond_J_rel"] for r in rows], "o-", label=f"v_td={v:g} m/s")
+    ax[0].axvline(results["nominal"]["leg_k_n_m"], color="0.6", ls=":", label="Table I k")
+    ax[0].set_xlabel("leg stiffness k [N/m]")
+    ax[0].set_ylabel("cond(J_xi), relative parameters")
+    ax[0].set_title("eq. (1) gives cond = inf (mass column 0)")
+    ax[0].legend(fontsize=8)
+    v_ref = 1.0 if 1.0 in vs else vs[0]
+    rows = sorted((r for r in sweep if r["v_td_m_s"] == v_ref), key=lambda r: r["leg_k_n_m"])
+    kk = [r["leg_k_n_m"] for r in rows]
+    rel = [np.array(r["J_rel"]) for r in rows]
+    ax[1].loglog(kk, [np.linalg.norm(j[:, 0]) for j in rel], "o-", label="|dqdot+/d ln kd| / v_td (tape)")
+    ax[1].loglog(kk, [np.linalg.norm(j[:, 1]) for j in rel], "s-", label="|dqdot+/d ln m_b| / v_td (tape)")
+    eq1 = [np.linalg.norm(np.array(r["J_eq1"])[:, 0]) * results["restitution"]["kd_ns_m"] / v_ref for r in rows]
+    ax[1].loglog(kk, eq1, "k--", label="|dqdot+/d ln kd| / v_td, eq. (1)")
+    ax[1].set_xlabel("leg stiffness k [N/m]")
+    ax[1].set_ylabel("relative sensitivity")
+    ax[1].set_title(f"J_xi columns at v_td = {v_ref:g} m/s")
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    p = fig_dir / "sensitivity_condition.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    paths.append(str(p))
+
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    for col, marker, name in ((0, "o", "d/d kd"), (1, "s", "d/d m_b")):
+        t = np.concatenate([np.array(r["J_tape"])[:, col] for r in sweep])
+        f = np.concatenate([np.array(r["J_fd"])[:, col] for r in sweep])
+        keep = np.abs(f) > 1e-6
+        ax.loglog(np.abs(f[keep]), np.abs(t[keep]), marker, mfc="none", label=name)
+    lim = ax.get_xlim()
+    ax.loglog(lim, lim, "k-", lw=0.8)
+    ax.set_xlabel("|central finite difference|")
+    ax.set_ylabel("|tape gradient|")
+    worst = max(max(r["tape_vs_fd_rel_err"]) for r in sweep)
+    ax.set_title(f"J_xi entries, all sweep points\nworst column error {worst:.1%}")
+    ax.legend()
+    fig.tight_layout()
+    p = fig_dir / "sensitivity_gradcheck.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    paths.append(str(p))
+
+    ident = results["identification"]
+    run = ident["runs"][0]
+    cfg = ident["config"]
+    z_true = np.array(ident["z_true"])
+    t_ms = np.arange(1, len(z_true) + 1) * cfg["sample_every"] * results["config"]["dt_s"] * 1e3
+    rng = np.random.default_rng(run["seed"])
+    z_meas = z_true + rng.normal(0.0, cfg["noise_m"], size=z_true.shape)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    ax[0].plot(t_ms, z_meas[:, 0] * 1e3, ".", ms=3, label="body z measured")
+    ax[0].plot(t_ms, z_true[:, 0] * 1e3, "-", lw=1, label="body z truth")
+    ax[0].plot(t_ms, z_meas[:, 1] * 1e3 * 10, ".", ms=3, label="foot z measured (x10)")
+    ax[0].plot(t_ms, z_true[:, 1] * 1e3 * 10, "-", lw=1, label="foot z truth (x10)")
+    ax[0].set_xlabel("time after touchdown [ms]")
+    ax[0].set_ylabel("height [mm]")
+    ax[0].set_title(f"touchdown at {cfg['v_td_m_s']} m/s, noise {cfg['noise_m'] * 1e3:g} mm")
+    ax[0].legend(fontsize=8)
+    hist = run["history"]
+    ax[1].plot([h["kd"] / cfg["true_kd_ns_m"] for h in hist], "o-", ms=3, label="kd / kd_true")
+    ax[1].plot([h["m_b"] / cfg["true_body_mass_kg"] for h in hist], "s-", ms=3, label="m_b / m_b_true")
+    ax[1].axhspan(0.98, 1.02, color="0.85", label="+-2%")
+    ax[1].set_xlabel("objective evaluation (L-BFGS-B, tape gradient)")
+    ax[1].set_ylabel("estimate / truth")
+    ax[1].set_ylim(0.5, 2.0)
+    ax[1].legend(fontsize=8)
+    ax[1].set_title(f"kd err {run['rel_err_kd']:+.2%}, m_b err {run['rel_err_m_b']:+.2%}")
+    fig.tight_layout()
+    p = fig_dir / "sensitivity_identification.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    paths.append(str(p))
+    return paths
