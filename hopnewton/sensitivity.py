@@ -656,7 +656,7 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
             method="L-BFGS-B",
             bounds=[(-1.0, 1.0), (-1.0, 1.0)],
             # the float32 objective is resolved to ~1e-7 relative: tighter tolerances only add line searches
-            options={"maxiter": icfg.max_iter, "ftol": 1e-9, "gtol": 1e-7},
+            options={"maxiter": icfg.max_iter, "ftol": 1e-6, "gtol": 1e-7, "maxls": 8},
         )
         xi_hat = guess * np.exp(res.x)
         rel_err = (xi_hat - truth) / truth
