@@ -1,0 +1,79 @@
+"""The benchmark's quick CPU path: every layer is measured, the report files are written, failures become rows."""
+
+import json
+
+import pytest
+
+from hopnewton.benchmark import MEASUREMENTS, main
+
+QUICK = ["--device", "cpu", "--num-envs", "4", "--steps", "2", "--repeats", "1", "--warmup", "0"]
+QUICK += ["--train-iterations", "1", "--mujoco-c-batch", "4"]
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    argv = QUICK + ["--out", str(out), "--sweep-options", "--sweep-num-envs", "4", "--sweep-sets", "[{}]", "--profile"]
+    assert main(argv) == 0
+    return out, json.loads((out / "benchmark.json").read_text())
+
+
+def test_every_layer_has_a_positive_throughput(report):
+    _, results = report
+    rows = {r["measurement"]: r for r in results["rows"]}
+    assert set(rows) == set(MEASUREMENTS)
+    for name, row in rows.items():
+        assert row["error"] is None, f"{name}: {row['error']}"
+        assert row["num_envs"] == 4
+        assert row["env_steps_per_s"] > 0
+        assert row["substeps_per_s"] == pytest.approx(10 * row["env_steps_per_s"])
+    assert rows["mjwarp_step"]["vs_raw"] == pytest.approx(1.0)
+    assert rows["env_step"]["vs_raw"] > 0
+    assert rows["mjwarp_step"]["array_bytes"] > 0
+    train = rows["train"]
+    assert train["collect_s"] > 0 and train["update_s"] > 0
+    assert 0 < train["update_fraction"] < 1
+    assert train["steps"] == 24  # hop_forward's num_steps_per_env
+
+
+def test_mujoco_c_sweep_profile_and_meta(report):
+    _, results = report
+    threads = [r["threads"] for r in results["mujoco_c"]]
+    assert threads[0] == 1
+    for r in results["mujoco_c"]:
+        assert r["error"] is None and r["env_steps_per_s"] > 0 and r["finite"]
+    for r in results["rows"]:
+        assert r["x_mujoco_c_1core"] > 0
+    (sweep,) = results["sweep"]
+    assert sweep["error"] is None and sweep["env_steps_per_s"] > 0 and sweep["raw_env_steps_per_s"] > 0
+    assert sweep["resolved_options"]["iterations"] > 0
+    assert "CUDA" in results["profile"]["error"]  # skipped on the CPU, and says why
+    versions = results["meta"]["versions"]
+    for pkg in ("warp-lang", "newton", "mujoco", "mujoco-warp", "torch"):
+        assert versions[pkg]
+
+
+def test_markdown_and_plot_are_written(report):
+    out, _ = report
+    md = (out / "benchmark.md").read_text()
+    for text in ("| N | measurement |", "mujoco_warp.step only", "MuJoCo C", "update share", "option sweep"):
+        assert text in md
+    png = (out / "throughput.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 1000
+
+
+def test_a_failing_measurement_becomes_an_error_row(tmp_path):
+    argv = QUICK + ["--out", str(tmp_path), "--skip", "train", "--solver-options", '{"cone": "no-such-cone"}']
+    assert main(argv) == 0
+    results = json.loads((tmp_path / "benchmark.json").read_text())
+    assert results["rows"] and all(r["error"] and "env build" in r["error"] for r in results["rows"])
+    assert "train" not in {r["measurement"] for r in results["rows"]}
+    assert results["mujoco_c"][0]["error"]
+    assert "failed" in (tmp_path / "benchmark.md").read_text()
+    assert (tmp_path / "throughput.png").exists()
+
+
+def test_bad_options_are_a_usage_error(tmp_path, capsys):
+    assert main(["--device", "cpu", "--out", str(tmp_path), "--solver-options", "{iterations: 1}"]) == 2
+    assert "--solver-options is not valid JSON" in capsys.readouterr().err
+    assert main(["--device", "cpu", "--out", str(tmp_path), "--num-envs", "0"]) == 2
