@@ -530,6 +530,10 @@ class IdentConfig:
     """Gaussian noise std on every measured height [m] (0.1 mm, a good motion-capture system)."""
     seeds: list[int] = field(default_factory=lambda: [0])
     max_iter: int = 60
+    stall_rtol: float = 1.0e-5
+    """Stop when the best objective has not dropped by this fraction ..."""
+    stall_evals: int = 5
+    """... for this many evaluations in a row."""
 
     def validate(self) -> None:
         for name in (
@@ -544,6 +548,10 @@ class IdentConfig:
             _check_positive(name, getattr(self, name))
         if self.sample_every < 1 or self.max_iter < 1 or not self.seeds:
             raise ValueError("sample_every and max_iter must be >= 1 and seeds non-empty")
+
+
+class _Stalled(Exception):
+    """Raised from the objective to end L-BFGS-B once it only probes the float32 noise floor."""
 
 
 class HeightFit:
@@ -641,24 +649,37 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         z_meas_np = z_true + rng.normal(0.0, icfg.noise_m, size=z_true.shape)
         z_meas = wp.array(z_meas_np.astype(np.float32), dtype=float, device=sim.device)
         history = []
+        best = {"f": math.inf, "theta": np.zeros(2), "stall": 0}
         t0 = time.perf_counter()
 
-        def objective(theta: np.ndarray, z_meas=z_meas, history=history) -> tuple[float, np.ndarray]:
+        def objective(theta: np.ndarray, z_meas=z_meas, history=history, best=best) -> tuple[float, np.ndarray]:
             xi = guess * np.exp(theta)
             value, grad = fit.loss_and_grad(float(xi[0]), float(xi[1]), z_meas)
-            history.append({"kd": float(xi[0]), "m_b": float(xi[1]), "nll_per_meas": value / n_meas})
-            return value / n_meas, grad * xi / n_meas
+            f = value / n_meas
+            history.append({"kd": float(xi[0]), "m_b": float(xi[1]), "nll_per_meas": f})
+            if f < best["f"] * (1.0 - icfg.stall_rtol):
+                best.update(f=f, theta=np.array(theta), stall=0)
+            else:
+                best["stall"] += 1
+                if best["stall"] >= icfg.stall_evals:
+                    raise _Stalled
+            return f, grad * xi / n_meas
 
-        res = minimize(
-            objective,
-            np.zeros(2),
-            jac=True,
-            method="L-BFGS-B",
-            bounds=[(-1.0, 1.0), (-1.0, 1.0)],
-            # the float32 objective is resolved to ~1e-7 relative: tighter tolerances only add line searches
-            options={"maxiter": icfg.max_iter, "ftol": 1e-6, "gtol": 1e-7, "maxls": 8},
-        )
-        xi_hat = guess * np.exp(res.x)
+        try:
+            res = minimize(
+                objective,
+                np.zeros(2),
+                jac=True,
+                method="L-BFGS-B",
+                bounds=[(-1.0, 1.0), (-1.0, 1.0)],
+                options={"maxiter": icfg.max_iter, "ftol": 1e-9, "gtol": 1e-7},
+            )
+            message, converged = str(res.message), bool(res.success)
+        except _Stalled:
+            # The float32 objective is resolved to ~1e-7: once line searches stop finding decrease, stop.
+            message, converged = f"no relative decrease > {icfg.stall_rtol:g} in {icfg.stall_evals} evaluations", True
+        theta_hat = best["theta"]
+        xi_hat = guess * np.exp(theta_hat)
         rel_err = (xi_hat - truth) / truth
         runs.append(
             {
@@ -668,12 +689,11 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
                 "rel_err_kd": float(rel_err[0]),
                 "rel_err_m_b": float(rel_err[1]),
                 "e_hat": restitution_from_kd(xi_hat[0], sim.cfg.contact_ke_n_m, sim.inertia.foot_mass_kg),
-                "nll_per_meas": float(res.fun),
-                "residual_rms_m": float(np.sqrt(2.0 * res.fun) * icfg.noise_m),
+                "nll_per_meas": float(best["f"]),
+                "residual_rms_m": float(np.sqrt(2.0 * best["f"]) * icfg.noise_m),
                 "evaluations": len(history),
-                "iterations": int(res.nit),
-                "converged": bool(res.success),
-                "message": str(res.message),
+                "converged": converged,
+                "message": message,
                 "time_s": time.perf_counter() - t0,
                 "history": history,
             }
