@@ -358,7 +358,8 @@ class HopEnv:
         n = self.num_envs
         self._motor = motor_params(cfg.motor)
         self._alpha = 1.0 - math.exp(-cfg.sim.physics_dt_s / cfg.motor.tau_s)
-        self._weights = reward_weights(cfg.reward, cfg.motor.f_max_n, G)
+        asset = self.sim.asset
+        self._weights = reward_weights(cfg.reward, cfg.motor.f_max_n, G, asset.leg_stiffness_n_m, asset.total_mass_kg)
 
         def zeros(shape, dtype=float):
             return wp.zeros(shape, dtype=dtype, device=dev)
@@ -583,6 +584,7 @@ class HopEnv:
                 self.z_tgt,
                 self.terminated,
                 s.contact,
+                s.leg_q,
                 self._weights,
             ],
             [self.terms, self.reward],

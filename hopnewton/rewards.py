@@ -75,6 +75,10 @@ class RewardConfig:
     intent is energy injection "strictly during stance"; ungated, PPO farms ReLU(u_bar v_z) by climbing under full
     thrust with no ground contact (docs/TRAINING.md, measured). False gives the paper's exact formula."""
     phase_below_manifold_only: bool = True
+    manifold_spring_energy: bool = False
+    """Add the leg spring's stored energy to the specific energy, E = z + v_z^2/(2 g) + k q^2/(2 m g) (the SLIP
+    model's full mechanical energy over m g), so E stays on the manifold through a lossless stance instead of
+    dipping by the compression energy. Off by default: the paper's eq. (5) has no spring term."""
     """Pay the phase term only while the specific energy is below the target (E < z_tgt): injected work is rewarded
     only where it moves the state toward the manifold, so it can never pay to overshoot it."""
 
@@ -106,10 +110,24 @@ class RewardWeights:
     """Gravity [m/s^2] of the specific energy E = z + v_z^2 / (2 g)."""
     phase_stance_only: wp.int32
     phase_below_manifold_only: wp.int32
+    spring_energy_per_q2: wp.float32
+    """k / (2 m g) [1/m] when RewardConfig.manifold_spring_energy, else 0."""
 
 
-def reward_weights(cfg: RewardConfig, f_max_n: float, g: float = 9.81) -> RewardWeights:
-    """The ``RewardWeights`` struct for ``cfg``, one rotor's max thrust ``f_max_n`` [N] and gravity ``g`` [m/s^2]."""
+def spring_energy_per_q2(cfg: RewardConfig, leg_stiffness_n_m: float, mass_kg: float, g: float) -> float:
+    """k / (2 m g) if the manifold counts the spring's energy, else 0."""
+    return leg_stiffness_n_m / (2.0 * mass_kg * g) if cfg.manifold_spring_energy else 0.0
+
+
+def reward_weights(
+    cfg: RewardConfig,
+    f_max_n: float,
+    g: float = 9.81,
+    leg_stiffness_n_m: float = 75.0,
+    mass_kg: float = 0.099,
+) -> RewardWeights:
+    """The ``RewardWeights`` struct for ``cfg``, one rotor's max thrust ``f_max_n`` [N] and gravity ``g`` [m/s^2];
+    the leg stiffness and nominal mass enter only with ``cfg.manifold_spring_energy``."""
     if not (f_max_n > 0.0 and g > 0.0):
         raise ValueError(f"f_max_n and g must be positive, got {f_max_n!r}, {g!r}")
     rw = RewardWeights()
@@ -120,6 +138,7 @@ def reward_weights(cfg: RewardConfig, f_max_n: float, g: float = 9.81) -> Reward
     rw.g = g
     rw.phase_stance_only = int(cfg.phase_stance_only)
     rw.phase_below_manifold_only = int(cfg.phase_below_manifold_only)
+    rw.spring_energy_per_q2 = spring_energy_per_q2(cfg, leg_stiffness_n_m, mass_kg, g)
     return rw
 
 
@@ -133,9 +152,9 @@ def specific_energy(z: wp.float32, v_z: wp.float32, g: wp.float32) -> wp.float32
 
 
 @wp.func
-def manifold_term(z: wp.float32, v_z: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32, g: wp.float32) -> wp.float32:
-    """exp(-lambda_e (E - z_tgt)^2) in (0, 1], eq. (9) without w_e."""
-    err = specific_energy(z, v_z, g) - z_tgt
+def manifold_term(energy: wp.float32, z_tgt: wp.float32, lambda_e: wp.float32) -> wp.float32:
+    """exp(-lambda_e (E - z_tgt)^2) in (0, 1], eq. (9) without w_e; ``energy`` = E [m]."""
+    err = energy - z_tgt
     return wp.exp(-lambda_e * err * err)
 
 
@@ -198,6 +217,7 @@ def reward_terms_kernel(
     z_tgt: wp.array[wp.float32],
     terminated: wp.array[wp.int32],
     contact: wp.array[wp.int32],
+    leg_q: wp.array[wp.float32],
     weights: RewardWeights,
     terms_out: wp.array2d[wp.float32],
     reward_out: wp.array[wp.float32],
@@ -206,7 +226,7 @@ def reward_terms_kernel(
 
     thrust_mean_n, p_elec_mean_w, p_mech_mean_w (N, 4): control-step means of the motor substeps [N, W, W].
     throttle, throttle_prev (N, 4): this and the previous step's sanitized actions. terminated (N,): 1 on a
-    failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate).
+    failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate). leg_q (N,): leg compression [m] (spring energy).
     """
     env = wp.tid()
     z = pos_w[env][2]
@@ -223,14 +243,16 @@ def reward_terms_kernel(
         du2 += du * du
     u_bar = vertical_thrust_fraction(thrust_sum, r_zz, weights.f_max_n)
     w_z = ang_vel_w[env][2]
+    q = leg_q[env]
+    energy = specific_energy(z, v[2], weights.g) + weights.spring_energy_per_q2 * q * q
 
     t = TermVec(
-        manifold_term(z, v[2], z_tgt[env], weights.lambda_e, weights.g),
+        manifold_term(energy, z_tgt[env], weights.lambda_e),
         naive_term(z, z_tgt[env], weights.lambda_e),
         phase_term(u_bar, v[2])
         * phase_gate(
             contact[env],
-            specific_energy(z, v[2], weights.g),
+            energy,
             z_tgt[env],
             weights.phase_stance_only,
             weights.phase_below_manifold_only,
@@ -263,6 +285,7 @@ def reward_terms(
     z_tgt: wp.array,
     terminated: wp.array,
     contact: wp.array,
+    leg_q: wp.array,
     weights: RewardWeights,
     terms_out: wp.array,
     reward_out: wp.array,
@@ -285,6 +308,7 @@ def reward_terms(
             z_tgt,
             terminated,
             contact,
+            leg_q,
             weights,
         ],
         outputs=[terms_out, reward_out],
@@ -319,9 +343,12 @@ def reward_terms_np(
     z_tgt: np.ndarray,
     terminated: np.ndarray,
     contact: np.ndarray,
+    leg_q: np.ndarray,
     cfg: RewardConfig,
     f_max_n: float,
     g: float = 9.81,
+    leg_stiffness_n_m: float = 75.0,
+    mass_kg: float = 0.099,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Float64 reference of ``reward_terms_kernel``; same inputs as NumPy arrays (quat_w (N, 4) in x, y, z, w order).
 
@@ -335,6 +362,7 @@ def reward_terms_np(
     z_tgt = np.asarray(z_tgt, dtype=np.float64)
 
     energy = z + v_z**2 / (2.0 * g)
+    energy = energy + spring_energy_per_q2(cfg, leg_stiffness_n_m, mass_kg, g) * np.asarray(leg_q, np.float64) ** 2
     u_bar = np.sum(thrust_mean_n, axis=1, dtype=np.float64) / (4.0 * f_max_n) * r_zz
     p_waste = np.sum(np.asarray(p_elec_mean_w, np.float64) - np.asarray(p_mech_mean_w, np.float64), axis=1)
     du = np.asarray(throttle, np.float64) - np.asarray(throttle_prev, np.float64)

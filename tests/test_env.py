@@ -39,6 +39,7 @@ def test_step_shapes_and_reward_matches_reference(env):
         env.z_tgt.numpy(),
         env.terminated.numpy(),
         env.sim.contact.numpy(),
+        env.sim.leg_q.numpy(),
         env.cfg.reward,
         env.cfg.motor.f_max_n,
     )

@@ -47,6 +47,7 @@ def random_inputs(rng, n):
         "z_tgt": rng.uniform(0.2, 0.6, size=n),
         "terminated": rng.integers(0, 2, size=n).astype(np.int32),
         "contact": rng.integers(0, 2, size=n).astype(np.int32),
+        "leg_q": rng.uniform(0.0, 0.1, size=n),
     }
 
 
@@ -66,6 +67,7 @@ def upright_inputs(n, **overrides):
         "z_tgt": np.full(n, 0.4),
         "terminated": np.zeros(n, dtype=np.int32),
         "contact": np.ones(n, dtype=np.int32),
+        "leg_q": np.zeros(n),
     }
     inputs.update(overrides)
     return inputs
@@ -78,7 +80,14 @@ def as_float32(inputs):
 def run_kernel(inputs, cfg):
     inputs = as_float32(inputs)
     n = len(inputs["z_tgt"])
-    dtypes = {"pos_w": wp.vec3, "quat_w": wp.quat, "lin_vel_w": wp.vec3, "ang_vel_w": wp.vec3, "terminated": wp.int32, "contact": wp.int32}
+    dtypes = {
+        "pos_w": wp.vec3,
+        "quat_w": wp.quat,
+        "lin_vel_w": wp.vec3,
+        "ang_vel_w": wp.vec3,
+        "terminated": wp.int32,
+        "contact": wp.int32,
+    }
     arrays = {k: wp.array(v, dtype=dtypes.get(k, wp.float32), device=DEVICE) for k, v in inputs.items()}
     terms = wp.zeros((n, NUM_TERMS), dtype=wp.float32, device=DEVICE)
     reward = wp.zeros(n, dtype=wp.float32, device=DEVICE)
@@ -192,7 +201,12 @@ def test_phase_pays_only_for_thrust_along_the_vertical_velocity():
 
 @pytest.mark.parametrize(
     ("stance_only", "below_only", "expected"),
-    [(False, False, [1, 1, 1, 1]), (True, False, [1, 0, 1, 0]), (False, True, [1, 1, 0, 0]), (True, True, [1, 0, 0, 0])],
+    [
+        (False, False, [1, 1, 1, 1]),
+        (True, False, [1, 0, 1, 0]),
+        (False, True, [1, 1, 0, 0]),
+        (True, True, [1, 0, 0, 0]),
+    ],
 )
 def test_phase_gate(stance_only, below_only, expected):
     """Full thrust, v_z = 1 m/s, z = 0.3 m (E = 0.351 m): contact on/off, target above/below E."""
@@ -250,3 +264,17 @@ def test_naive_ablation_weights():
     _, reward, _, reward_ref = run_both(inputs, cfg)
     # upright, no thrust, v_x = v_x_cmd = 0: only naive (weight 6) and vel_track (= 1, weight 3) contribute
     np.testing.assert_allclose(reward_ref, [6.0 * math.exp(-2.0) + 3.0, 6.0 + 3.0], **HAND_TOL)
+
+
+def test_manifold_with_spring_energy():
+    """With manifold_spring_energy, a compressed leg at rest carries E = z + k q^2 / (2 m g)."""
+    q = 0.08
+    inputs = upright_inputs(2, pos_w=np.tile([0.0, 0.0, 0.1], (2, 1)), leg_q=np.array([q, 0.0]))
+    e_spring = 75.0 * q**2 / (2 * 0.099 * G)
+    for spring, energy in ((True, [0.1 + e_spring, 0.1]), (False, [0.1, 0.1])):
+        cfg = RewardConfig(manifold_spring_energy=spring)
+        _, _, terms_ref, _ = run_both(inputs, cfg)
+        expected = np.exp(-10.0 * (np.array(energy) - 0.4) ** 2)
+        np.testing.assert_allclose(terms_ref[:, COL["manifold"]], expected, **HAND_TOL)
+    # random inputs with the spring term on: kernel matches the reference
+    run_both(random_inputs(np.random.default_rng(5), 64), RewardConfig(manifold_spring_energy=True))
