@@ -22,8 +22,8 @@ the env's world states and with the same applied body wrenches the raw GPU rows 
 One env-step is one control step: ``substeps`` (10) physics steps of 1 ms. Times are wall-clock
 with the device synchronized before and after each repeat of ``steps`` control steps, warm-up
 excluded; a row reports the median over the repeats. A failing measurement (out of memory at
-large N, say) becomes a row with an ``error`` and the run goes on. Results are written after
-every row to ``benchmark.json``; at the end also ``benchmark.md`` and ``throughput.png``.
+large N, say) becomes a row with an ``error`` and the run goes on. ``benchmark.json`` is rewritten
+after each N (so a killed run keeps what it measured); ``benchmark.md`` and ``throughput.png`` at the end.
 """
 
 from __future__ import annotations
@@ -723,7 +723,9 @@ def measure_num_envs(cfg: BenchConfig, num_envs: int, want_mujoco_c: bool) -> tu
             traceback.print_exc()
             physics = {}
             for m in GROUPS["physics"]:
-                run(m, lambda e=exc: (_ for _ in ()).throw(e))
+                if m in wanted:
+                    rows.append(_row(m, num_envs, error=_error_text(exc)))
+                    _print_row(rows[-1])
         for m, step in physics.items():
             if m == RAW:
                 sim.solver.mjw_data.overflow.zero_()  # mujoco_warp.step alone ORs the limit bits in
@@ -731,7 +733,8 @@ def measure_num_envs(cfg: BenchConfig, num_envs: int, want_mujoco_c: bool) -> tu
             if m == RAW and rows and rows[-1]["measurement"] == RAW and not rows[-1]["error"]:
                 rows[-1].update(_iteration_limit_fractions(sim.solver))
     run("train", lambda: _measure_train(env, ppo_cfg, cfg))
-    info["nonfinite_resets"] = int(env._nonfinite_t.sum().item())
+    with contextlib.suppress(Exception):
+        info["nonfinite_resets"] = int(env._nonfinite_t.sum().item())
     env = physics = None  # noqa: F841 - drop the env, its graphs and the closures' references before the next N
     _release(dev)
     return rows, snapshot, info
@@ -920,9 +923,12 @@ def write_markdown(results: dict, path: Path) -> None:
     methods = sorted({r["mem_method"] for r in results["rows"] if r.get("mem_bytes") is not None})
     lines += [
         "",
-        "vs raw: this row's env-steps/s over `mujoco_warp.step only` at the same N (the env/raw ratio is the "
-        "`HopEnv.step` row). x MuJoCo C: over the MuJoCo C rows below. mem/env: "
-        + "; ".join(methods)
+        "All rows of one N time the same env: the physics rows step its own solver (same model, options and "
+        "world states). ms/step: one control step of all N envs. vs raw: this row's env-steps/s over "
+        "`mujoco_warp.step only` at the same N (the env/raw ratio is the `HopEnv.step` row). x MuJoCo C: over "
+        "the MuJoCo C rows below. mem/env: "
+        + ("; ".join(methods) or "-")
+        + (" (on the CPU the first N also pays for loading the kernel modules)" if meta["device"] == "cpu" else "")
         + ". arrays/env: bytes of the Warp arrays the layer holds (model, data, states, env buffers).",
     ]
     train = [r for r in results["rows"] if r["measurement"] == "train" and not r["error"]]
@@ -1145,7 +1151,11 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
         metavar="JSON",
         help='SolverMuJoCo options for every main-table measurement, e.g. \'{"iterations": 1, "ls_iterations": 4}\'',
     )
-    p.add_argument("--sweep-options", action="store_true", help="also time a few solver option sets at one N")
+    p.add_argument(
+        "--sweep-options",
+        action="store_true",
+        help="also time a few solver option sets at one N (each set as is, not merged with --solver-options)",
+    )
     p.add_argument("--sweep-num-envs", type=int, default=None, help="N of the sweep (default 4096 CUDA, 64 CPU)")
     p.add_argument(
         "--sweep-sets", default=None, metavar="JSON", help="JSON list of option objects replacing the default sets"
