@@ -36,6 +36,7 @@ METRIC_NAMES: tuple[str, ...] = (
     "fell",  # 1 if the episode ended in a failure termination
 )
 NUM_METRICS = len(METRIC_NAMES)
+TERMINATION_CAUSES: tuple[str, ...] = ("none", "tilt", "low", "high", "lateral", "nonfinite")
 CRITIC_EXTRA_DIM = 8  # leg_q, leg_qd, foot_height, lin_vel_w (3), mass_scale, contact dampratio
 
 
@@ -149,20 +150,32 @@ def termination_kernel(
     time_out: wp.array[wp.int32],
     done: wp.array[wp.bool],
     nonfinite: wp.array[wp.int32],
+    cause: wp.array[wp.int32],
 ):
+    """Failure terminations, with their cause (TERMINATION_CAUSES index) and timeouts."""
     env = wp.tid()
     episode_length[env] = episode_length[env] + 1
     p = pos_w[env]
     q = quat_w[env]
     bad = 0
     fail = 0
+    c = 0
     if not (finite3(p) and finite3(lin_vel_w[env]) and finite3(ang_vel_w[env]) and wp.isfinite(q[3])):
         bad = 1
-        fail = 1
+        c = 5
     else:
         r_zz = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))[2]
-        if r_zz < cos_max_tilt or p[2] < min_height or p[2] > max_height or wp.abs(p[1]) > max_lateral:
-            fail = 1
+        if r_zz < cos_max_tilt:
+            c = 1
+        elif p[2] < min_height:
+            c = 2
+        elif p[2] > max_height:
+            c = 3
+        elif wp.abs(p[1]) > max_lateral:
+            c = 4
+    if c > 0:
+        fail = 1
+    cause[env] = c
     t_out = 0
     if fail == 0 and episode_length[env] >= max_episode_length:
         t_out = 1
@@ -387,6 +400,7 @@ class HopEnv:
         self.terminated = zeros(n, wp.int32)
         self.time_out = zeros(n, wp.int32)
         self.done = zeros(n, wp.bool)
+        self.cause = zeros(n, wp.int32)
         self.episode_length = zeros(n, wp.int32)
         self.vz_prev = zeros(n)
         self.apex_count = zeros(n, wp.int32)
@@ -419,6 +433,7 @@ class HopEnv:
         self._done_t = t(self.done)
         self._time_out_t = t(self.time_out)
         self._terminated_t = t(self.terminated)
+        self._cause_t = t(self.cause)
         self._episode_length_t = t(self.episode_length)
         self._last_terms_t = t(self.last_terms)
         self._last_metrics_t = t(self.last_metrics)
@@ -565,7 +580,7 @@ class HopEnv:
                 cfg.max_height_m,
                 cfg.max_lateral_m,
             ],
-            [self.episode_length, self.terminated, self.time_out, self.done, self.nonfinite],
+            [self.episode_length, self.terminated, self.time_out, self.done, self.nonfinite, self.cause],
         )
         self._launch(
             reward_terms_kernel,
@@ -657,6 +672,9 @@ class HopEnv:
         metrics = self._last_metrics_t[done]
         log = {f"Episode_Reward/{name}": terms[:, k] for k, name in enumerate(TERM_NAMES)}
         log.update({f"Metrics/{name}": metrics[:, k] for k, name in enumerate(METRIC_NAMES)})
+        cause = self._cause_t[done]
+        for k, name in enumerate(TERMINATION_CAUSES[1:], start=1):
+            log[f"Termination/{name}"] = (cause == k).float()
         log["Health/bad_actions"] = self._bad_actions_t.sum().float()
         log["Health/nonfinite_resets"] = self._nonfinite_t.sum().float()
         return log
