@@ -6,3 +6,11 @@ __version__ = "0.1.0"
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ASSET = REPO_ROOT / "usd" / "hopper.usda"
+
+
+def quiet_warp() -> None:
+    """Silence Warp's per-module load lines (Warp 1.19 ignores ``config.quiet``; ``log_level`` works)."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING

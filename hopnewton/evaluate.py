@@ -1091,25 +1091,30 @@ def fig_tracking(traj: Trajectory, speeds, groups: dict, t0: float, path: Path, 
     colors = plt.get_cmap("plasma")(np.linspace(0.05, 0.85, len(speeds)))
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     (a_v, a_z), (s_v, s_z) = axes
+    any_apex = any(len(find_apexes(traj, int(i))[0]) for v in speeds for i in groups[v]["envs"])
     for v, c in zip(speeds, colors, strict=True):
         envs = groups[v]["envs"]
-        vx = traj.lin_vel_w[:, envs, 0]
-        m = vx.mean(1)
-        half = t975(len(envs) - 1) * vx.std(1, ddof=1) / math.sqrt(len(envs)) if len(envs) > 1 else 0 * m
-        a_v.plot(t, m, color=c, lw=1.2, label=f"{v:g} m/s")
-        a_v.fill_between(t, m - half, m + half, color=c, alpha=0.25, lw=0)
+        for ax, y in ((a_v, traj.lin_vel_w[:, envs, 0]), (a_z, None if any_apex else traj.pos_w[:, envs, 2])):
+            if y is None:
+                continue
+            m = y.mean(1)
+            half = t975(len(envs) - 1) * y.std(1, ddof=1) / math.sqrt(len(envs)) if len(envs) > 1 else 0 * m
+            ax.plot(t, m, color=c, lw=1.2, label=f"{v:g} m/s")
+            ax.fill_between(t, m - half, m + half, color=c, alpha=0.25, lw=0)
         a_v.axhline(v, color=c, ls="--", lw=0.8)
-        for i in envs:
-            at, ah = find_apexes(traj, int(i))
-            a_z.plot(at, ah, ".", color=c, ms=3)
+        if any_apex:
+            for i in envs:
+                at, ah = find_apexes(traj, int(i))
+                a_z.plot(at, ah, ".", color=c, ms=3)
     z_tgt = float(traj.z_tgt[0, 0])
     a_z.axhline(z_tgt, color="k", ls="--", lw=1, label="z_tgt")
     for ax in (a_v, a_z):
         _mark_transient(ax, t0)
         ax.set_xlabel("time [s]")
+        ax.set_xlim(0, t[-1])
         ax.grid(alpha=0.3)
     a_v.set_ylabel("v_x [m/s] (mean, 95 % CI over trials)")
-    a_z.set_ylabel("apex height [m] (every hop)")
+    a_z.set_ylabel("apex height [m] (every hop)" if any_apex else "z [m] (no apexes: mean, 95 % CI)")
     a_v.legend(fontsize=8, ncol=2)
     a_z.legend(fontsize=8)
 
@@ -1127,7 +1132,10 @@ def fig_tracking(traj: Trajectory, speeds, groups: dict, t0: float, path: Path, 
         ax.legend(fontsize=8)
 
     errbar(s_v, "vx_mean", list(speeds), "steady v_x [m/s] (mean, 95 % CI)")
-    errbar(s_z, "apex_height_mean", [z_tgt] * len(speeds), "steady apex height [m] (mean, 95 % CI)")
+    if any_apex:
+        errbar(s_z, "apex_height_mean", [z_tgt] * len(speeds), "steady apex height [m] (mean, 95 % CI)")
+    else:
+        errbar(s_z, "z_mean", [z_tgt] * len(speeds), "steady mean z [m] (no apexes; mean, 95 % CI)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hopnewton import REPO_ROOT
+from hopnewton import REPO_ROOT, quiet_warp
 from hopnewton.config import OverrideError, apply_override, to_jsonable
 
 CPU_NUM_ENVS = 64
@@ -239,9 +239,8 @@ def train(args: TrainArgs) -> Path | None:
     if args.resume:
         check_checkpoint(args.resume)
     import torch
-    import warp as wp
 
-    wp.config.quiet = True
+    quiet_warp()
     from rsl_rl.runners import OnPolicyRunner
 
     from hopnewton.env import HopEnv

@@ -5,6 +5,6 @@ from pathlib import Path
 
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parent.parent / ".cache" / "warp"))
 
-import warp as wp  # noqa: E402
+from hopnewton import quiet_warp  # noqa: E402
 
-wp.config.quiet = True
+quiet_warp()
