@@ -286,6 +286,11 @@ def _check_task(task: str | None, wanted: str | None, what: Path) -> str:
     return task
 
 
+def _run_name(run_dir: Path) -> str:
+    """A run directory's name without train.py's timestamp prefix (``2026-01-02_03-04-05_name`` -> ``name``)."""
+    return re.sub(r"^\d{4}-\d\d-\d\d_\d\d-\d\d-\d\d_", "", run_dir.name) or run_dir.name
+
+
 def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
     """``zero`` / ``hover`` / a checkpoint, exported policy or run directory -> :class:`PolicySource`.
 
@@ -330,7 +335,7 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
         vx_range, z_range = _task_ranges(task)
         if "vx_cmd_range" in meta:
             vx_range, z_range = tuple(meta["vx_cmd_range"]), tuple(meta["z_tgt_range"])
-        label = f"{task}:{path.parent.parent.name}" if run_cfg else f"{task}:{path.stem}"
+        label = f"{task}:{_run_name(path.parent.parent)}/exported" if run_cfg else f"{task}:{path.stem}"
         return PolicySource("torchscript", label, task, path, vx_range, z_range, run_cfg)
     except EvalError:
         raise
@@ -356,7 +361,8 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
     if run_cfg and "env" in run_cfg:
         vx_range = tuple(run_cfg["env"].get("vx_cmd_range", vx_range))
         z_range = tuple(run_cfg["env"].get("z_tgt_range", z_range))
-    return PolicySource("checkpoint", f"{task}:{path.parent.name}/{path.stem}", task, path, vx_range, z_range, run_cfg)
+    label = f"{task}:{_run_name(path.parent)}/{path.stem}"
+    return PolicySource("checkpoint", label, task, path, vx_range, z_range, run_cfg)
 
 
 @dataclass
@@ -847,6 +853,12 @@ def _plt():
     return plt
 
 
+def _break_at_resets(traj: Trajectory, env: int, *series: np.ndarray) -> list[np.ndarray]:
+    """Copies of state series (K + 1,) with a NaN before every post-reset row, so lines do not join a reset."""
+    cut = np.flatnonzero(traj.done[:, env]) + 1
+    return [np.insert(np.asarray(y, np.float64), cut, np.nan) for y in series]
+
+
 def _shade_stance(ax, t: np.ndarray, contact: np.ndarray, label: bool = True) -> None:
     ax.fill_between(
         t,
@@ -885,6 +897,9 @@ def fig_kinematics(traj: Trajectory, env: int, t0: float, path: Path, title: str
         ax.grid(alpha=0.3)
     apex_t, apex_h = find_apexes(traj, env)
     axes[0].plot(apex_t, apex_h, "v", color="tab:red", ms=4, label="apex")
+    for j, tf in enumerate(traj.t[1:][traj.terminated[:, env] != 0]):
+        for ax in axes:
+            ax.axvline(tf, color="tab:purple", lw=1.2, label="fall (reset)" if j == 0 and ax is axes[0] else None)
     for ax in axes[:2]:
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time [s]")
@@ -900,9 +915,11 @@ def fig_vertical_phase(traj: Trajectory, env: int, t0: float, path: Path, title:
     z, vz = traj.pos_w[:, env, 2], traj.lin_vel_w[:, env, 2]
     steady = t >= t0
     fig, ax = plt.subplots(figsize=(6, 5))
-    ax.plot(z[~steady], vz[~steady], color="0.7", lw=0.8, label=f"transient (t < {t0:.1f} s)")
+    zl, vzl = _break_at_resets(traj, env, z, vz)
+    steady_l = _break_at_resets(traj, env, steady.astype(float))[0] > 0.5
+    ax.plot(np.where(steady_l, np.nan, zl), vzl, color="0.7", lw=0.8, label=f"transient (t < {t0:.1f} s)")
     sc = ax.scatter(z[steady], vz[steady], c=t[steady], s=3, cmap="Reds", vmin=t0 - 0.3 * (t[-1] - t0))
-    ax.plot(z[steady], vz[steady], color="tab:red", lw=0.6, alpha=0.6)
+    ax.plot(np.where(steady_l, zl, np.nan), vzl, color="tab:red", lw=0.6, alpha=0.6)
     td = np.flatnonzero(traj.touchdown[:, env]) + 1
     td = td[t[td] >= t0]
     ax.plot(z[td], vz[td], "kx", ms=5, label="touchdown")
@@ -947,6 +964,11 @@ def fig_power(traj: Trajectory, env: int, t0: float, mean_power: float | None, p
 
 
 def fig_efficiency_map(traj: Trajectory, t0: float, path: Path, title: str, motor=None) -> None:
+    """eta(omega, tau) contour, the propeller load curve, and the steady operating points of every rotor.
+
+    Below the map, the distribution of rotor speed over the steady stance and flight steps (the operating
+    envelope along the load curve the points lie on).
+    """
     from hopnewton.motor import MotorConfig, efficiency_peak, motor_power
 
     plt = _plt()
@@ -956,53 +978,48 @@ def fig_efficiency_map(traj: Trajectory, t0: float, path: Path, title: str, moto
     tau = np.linspace(0.0, tau_max, 300)
     ww, tt = np.meshgrid(w, tau)
     eta = efficiency_map(ww, tt, cfg)
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, (ax, hist) = plt.subplots(
+        2, 1, figsize=(7.5, 6.5), sharex=True, gridspec_kw={"height_ratios": [4, 1.2]}, layout="constrained"
+    )
     cs = ax.contourf(ww, tt * 1e3, eta, levels=np.linspace(0, 0.8, 17), cmap="viridis", extend="max")
     ax.contour(ww, tt * 1e3, eta, levels=[0.5, 0.6, 0.62], colors="w", linewidths=0.5, alpha=0.7)
-    fig.colorbar(cs, ax=ax, label="η = P_mech / P_elec")
-    ax.plot(w, cfg.k_m * w**2 * 1e3, color="w", lw=1.5, label="propeller load τ = K_m ω²")
-    peak = efficiency_peak(cfg)
-    ax.plot(
-        peak["omega"], cfg.k_m * peak["omega"] ** 2 * 1e3, "w*", ms=12, mec="k", label=f"η max {peak['efficiency']:.3f}"
-    )
-    hover_w = float(motor_power(traj.mass_kg.mean() * G / 4, cfg)["omega"])
-    ax.plot(hover_w, cfg.k_m * hover_w**2 * 1e3, "wo", ms=7, mec="k", label="hover")
+    fig.colorbar(cs, ax=ax, label="η = P_mech / P_elec", pad=0.01)
+    ax.plot(w, cfg.k_m * w**2 * 1e3, color="w", lw=1.0, ls="--", label="propeller load τ = K_m ω²", zorder=2)
     steady = traj.t[1:] > t0
     stance = stance_steps(traj) & steady[:, None]
     flight = traj.omega_rad_s[~stance & steady[:, None]].ravel()
-    if flight.size:
-        ax.scatter(
-            flight,
-            cfg.k_m * flight**2 * 1e3,
-            s=4,
-            color="0.6",
-            alpha=0.3,
-            edgecolors="none",
-            label="flight operating points",
-        )
     omega = traj.omega_rad_s[stance]  # (M, 4)
     vcmd = np.repeat(traj.v_x_cmd[1:][stance][:, None], 4, axis=1)
+    if flight.size:
+        ax.scatter(flight, cfg.k_m * flight**2 * 1e3, s=10, color="0.75", alpha=0.5, edgecolors="none",
+                   label="flight operating points", zorder=3)  # fmt: skip
     if omega.size:
-        sc = ax.scatter(
-            omega.ravel(),
-            cfg.k_m * omega.ravel() ** 2 * 1e3,
-            c=vcmd.ravel(),
-            cmap="autumn",
-            s=6,
-            edgecolors="none",
-            alpha=0.6,
-            label="stance operating points",
-            vmin=0.0,
-            vmax=max(2.0, vcmd.max()),
-        )
-        fig.colorbar(sc, ax=ax, label="v_x,cmd [m/s]", pad=0.01)
+        sc = ax.scatter(omega.ravel(), cfg.k_m * omega.ravel() ** 2 * 1e3, c=vcmd.ravel(), cmap="autumn", s=22,
+                        edgecolors="k", linewidths=0.3, label="stance operating points", zorder=4, vmin=0.0,
+                        vmax=max(2.0, vcmd.max()))  # fmt: skip
+        fig.colorbar(sc, ax=hist, label="v_x,cmd [m/s]", pad=0.01)
+    peak = efficiency_peak(cfg)
+    ax.plot(peak["omega"], cfg.k_m * peak["omega"] ** 2 * 1e3, "w*", ms=13, mec="k", zorder=5,
+            label=f"η max {peak['efficiency']:.3f} at {peak['omega']:.0f} rad/s")  # fmt: skip
+    hover_w = float(motor_power(traj.mass_kg.mean() * G / 4, cfg)["omega"])
+    ax.plot(hover_w, cfg.k_m * hover_w**2 * 1e3, "wo", ms=8, mec="k", zorder=5, label=f"hover {hover_w:.0f} rad/s")
     ax.set_xlim(0, cfg.omega_max)
     ax.set_ylim(0, tau_max * 1e3)
-    ax.set_xlabel("rotor speed ω [rad/s]")
     ax.set_ylabel("load torque τ [mN m]")
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    bins = np.linspace(0, cfg.omega_max, 60)
+    if flight.size:
+        hist.hist(flight, bins=bins, color="0.6", alpha=0.7, density=True, label="flight")
+    if omega.size:
+        hist.hist(omega.ravel(), bins=bins, color="tab:orange", alpha=0.8, density=True, histtype="stepfilled",
+                  label="stance")  # fmt: skip
+    hist.axvline(peak["omega"], color="k", ls=":", lw=1)
+    hist.set_yticks([])
+    hist.set_ylabel("density")
+    hist.set_xlabel("rotor speed ω [rad/s]")
+    if flight.size or omega.size:
+        hist.legend(fontsize=7, loc="upper left")
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -1247,20 +1264,20 @@ def write_outputs(args: EvalArgs, source: PolicySource, traj: Trajectory, vx_env
         focus_metrics = compute_metrics(traj, args.transient_fraction, focus_envs) if args.sweep else metrics
         p_rep = focus_metrics["mean_power_w"]["per_env"][0]
         head = f"{source.label}: v_x,cmd {vx_focus:g} m/s, z_tgt {z:g} m"
-        fig_kinematics(traj, rep, t0, out / FIGURES["kinematics"], f"Kinematics, env {rep} ({head})")
+        fig_kinematics(traj, rep, t0, out / FIGURES["kinematics"], f"Kinematics, env {rep}\n{head}")
         fig_vertical_phase(
-            traj, rep, t0, out / FIGURES["vertical_phase"], f"Vertical phase portrait, env {rep} ({head})"
+            traj, rep, t0, out / FIGURES["vertical_phase"], f"Vertical phase portrait, env {rep}\n{head}"
         )
-        fig_power(traj, rep, t0, p_rep, out / FIGURES["power"], f"Electrical power, env {rep} ({head})")
+        fig_power(traj, rep, t0, p_rep, out / FIGURES["power"], f"Electrical power, env {rep}\n{head}")
         fig_efficiency_map(
             traj,
             t0,
             out / FIGURES["efficiency_map"],
-            f"Actuator efficiency map, stance operating points ({source.label})",
+            f"Actuator efficiency map and steady operating points\n{source.label}",
             env_cfg.motor,
         )
         n_cycles = fig_pitch_phase(
-            traj, focus_envs, t0, out / FIGURES["pitch_phase"], f"Pitch phase portrait, {len(focus_envs)} envs ({head})"
+            traj, focus_envs, t0, out / FIGURES["pitch_phase"], f"Pitch phase portrait, {len(focus_envs)} envs\n{head}"
         )
         metrics["pitch_cycles"] = n_cycles
         figures += [FIGURES[k] for k in ("kinematics", "vertical_phase", "power", "efficiency_map", "pitch_phase")]

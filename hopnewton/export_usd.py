@@ -236,18 +236,17 @@ def _quat_rotate(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
     return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
 
 
-def still_window(frames: SampledFrames, env: int = 0, max_travel_m: float = 1.4) -> np.ndarray:
-    """Frame indices of the close-up: the last stretch of env ``env`` whose x travel is at most ``max_travel_m``."""
-    x = frames.body_pos[:, env, 0]
-    last = len(x) - 1
-    first = last
-    while (
-        first > 0
-        and abs(x[last] - x[first - 1]) <= max_travel_m
-        and frames.times_s[last] - frames.times_s[first - 1] <= 2.0
-    ):
+def still_window(frames: SampledFrames, env: int = 0, max_travel_m: float = 1.4, max_s: float = 2.0) -> np.ndarray:
+    """Frame indices of the close-up: the end of env ``env``'s longest reset-free stretch, at most
+    ``max_travel_m`` of x travel and ``max_s`` seconds long."""
+    seg = np.cumsum(frames.segment_start[:, env])
+    longest = np.argmax(np.bincount(seg))
+    frames_in = np.flatnonzero(seg == longest)
+    x, t = frames.body_pos[frames_in, env, 0], frames.times_s[frames_in]
+    first = len(frames_in) - 1
+    while first > 0 and abs(x[-1] - x[first - 1]) <= max_travel_m and t[-1] - t[first - 1] <= max_s:
         first -= 1
-    return np.arange(first, last + 1)
+    return frames_in[first:]
 
 
 def render_still(frames: SampledFrames, asset_path: Path, path: Path, title: str, snapshots: int = 8) -> None:

@@ -226,10 +226,10 @@ def condition_number(j: np.ndarray) -> float:
 
 
 @wp.func
-def height_residual_sq(z_sim: float, z_meas: float, inv_sigma: float) -> float:
-    """0.5 ((z_sim - z_meas) / sigma)^2: one measurement's negative log-likelihood [dimensionless]."""
+def height_residual_sq(z_sim: float, z_meas: float, weight: float, inv_sigma: float) -> float:
+    """0.5 w ((z_sim - z_meas) / sigma)^2: one measurement's negative log-likelihood [dimensionless]."""
     r = (z_sim - z_meas) * inv_sigma
-    return 0.5 * r * r
+    return 0.5 * weight * r * r
 
 
 @wp.kernel
@@ -237,20 +237,44 @@ def height_loss_kernel(
     body_q: wp.array[wp.transform],
     body_index: wp.array[int],
     z_meas: wp.array2d[float],
+    weight: wp.array2d[float],
     sample: int,
     inv_sigma: float,
     loss: wp.array[float],
 ):
-    """Adds the residuals of the heights z [m] of bodies ``body_index`` to loss[0]; z_meas is (samples, bodies)."""
+    """Adds the residuals of the heights z [m] of bodies ``body_index`` to loss[0].
+
+    z_meas and weight are (samples, bodies); a weight of 0 drops a measurement.
+    """
     i = wp.tid()
     z = wp.transform_get_translation(body_q[body_index[i]])[2]
-    wp.atomic_add(loss, 0, height_residual_sq(z, z_meas[sample, i], inv_sigma))
+    wp.atomic_add(loss, 0, height_residual_sq(z, z_meas[sample, i], weight[sample, i], inv_sigma))
 
 
-def height_loss_np(z_sim: np.ndarray, z_meas: np.ndarray, sigma: float) -> float:
+def height_loss_np(z_sim: np.ndarray, z_meas: np.ndarray, sigma: float, weight: np.ndarray | None = None) -> float:
     """Float64 reference of the summed ``height_loss_kernel`` over samples and bodies."""
     r = (np.asarray(z_sim, np.float64) - np.asarray(z_meas, np.float64)) / sigma
-    return float(0.5 * np.sum(r * r))
+    w = np.ones_like(r) if weight is None else np.asarray(weight, np.float64)
+    return float(0.5 * np.sum(w * r * r))
+
+
+def foot_flight_weights(z_meas: np.ndarray, foot_radius_m: float) -> np.ndarray:
+    """Weights (samples, 2): all body heights; foot heights only until the foot lands again.
+
+    In Newton's penalty law the damper switches on with a finite force kd |v| at the first step of
+    penetration, so the step at which a *re*-contact begins makes the predicted foot trajectory jump
+    as the parameters move: the loss becomes piecewise smooth with steps ~0.6 sigma per sample (see
+    docs/SENSITIVITY.md). The touchdown itself is at step 0 for every parameter value and is kept.
+    The cut is found from the measurements: the first sample after the rebound apex whose measured
+    foot-centre height is below one foot radius.
+    """
+    w = np.ones_like(z_meas, dtype=np.float64)
+    foot = z_meas[:, 1]
+    apex = int(np.argmax(foot))
+    down = np.flatnonzero(foot[apex:] < foot_radius_m)
+    if len(down):
+        w[apex + int(down[0]) :, 1] = 0.0
+    return w
 
 
 # ----------------------------------------------------------------------------------------------
@@ -577,8 +601,8 @@ class HeightFit:
         self.sim.rollout(self.q0, self.qd0, self.n_steps, on_step=grab)
         return np.array(out, np.float64)
 
-    def loss_and_grad(self, kd: float, mb: float, z_meas: wp.array) -> tuple[float, np.ndarray]:
-        """NLL and d NLL / d(kd, m_b) through the tape."""
+    def loss_and_grad(self, kd: float, mb: float, z_meas: wp.array, weight: wp.array) -> tuple[float, np.ndarray]:
+        """NLL and d NLL / d(kd, m_b) through the tape; z_meas, weight are (samples, 2) Warp arrays."""
         sim = self.sim
         sim.set_params(kd, mb)
         index = {s: k for k, s in enumerate(self.sample_steps)}
@@ -593,7 +617,7 @@ class HeightFit:
                     wp.launch(
                         height_loss_kernel,
                         dim=2,
-                        inputs=[s.body_q, self.bodies, z_meas, k, inv_sigma],
+                        inputs=[s.body_q, self.bodies, z_meas, weight, k, inv_sigma],
                         outputs=[sim.loss],
                         device=sim.device,
                     )
@@ -607,7 +631,7 @@ class HeightFit:
         return value, grad
 
 
-def height_crlb(fit: HeightFit, xi: np.ndarray, noise_m: float, rel_step: float = 0.02) -> dict:
+def height_crlb(fit: HeightFit, xi: np.ndarray, noise_m: float, weight: np.ndarray, rel_step: float = 0.02) -> dict:
     """Cramer-Rao bound on the relative std of (kd, m_b) from the height measurements.
 
     Uses a central finite-difference Jacobian of the heights in ln(xi) (4 forward runs): the tape gives
@@ -623,7 +647,8 @@ def height_crlb(fit: HeightFit, xi: np.ndarray, noise_m: float, rel_step: float 
             outs.append(fit.heights(float(a[0]), float(a[1])).ravel())
         cols.append((outs[0] - outs[1]) / (2.0 * h) * xi[i])
     jac = np.stack(cols, axis=1)
-    cov = np.linalg.inv(jac.T @ jac / noise_m**2)
+    w = np.asarray(weight, np.float64).ravel()
+    cov = np.linalg.inv(jac.T @ (w[:, None] * jac) / noise_m**2)
     std = np.sqrt(np.diag(cov))
     return {"kd": float(std[0]), "m_b": float(std[1]), "corr": float(cov[0, 1] / (std[0] * std[1]))}
 
@@ -648,14 +673,17 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         rng = np.random.default_rng(seed)
         z_meas_np = z_true + rng.normal(0.0, icfg.noise_m, size=z_true.shape)
         z_meas = wp.array(z_meas_np.astype(np.float32), dtype=float, device=sim.device)
+        weight_np = foot_flight_weights(z_meas_np, sim.inertia.foot_radius_m)
+        weight = wp.array(weight_np.astype(np.float32), dtype=float, device=sim.device)
+        n_used = float(weight_np.sum())
         history = []
         best = {"f": math.inf, "theta": np.zeros(2), "stall": 0}
         t0 = time.perf_counter()
 
-        def objective(theta: np.ndarray, z_meas=z_meas, history=history, best=best) -> tuple[float, np.ndarray]:
+        def objective(theta, z_meas=z_meas, weight=weight, n_used=n_used, history=history, best=best):
             xi = guess * np.exp(theta)
-            value, grad = fit.loss_and_grad(float(xi[0]), float(xi[1]), z_meas)
-            f = value / n_meas
+            value, grad = fit.loss_and_grad(float(xi[0]), float(xi[1]), z_meas, weight)
+            f = value / n_used
             history.append({"kd": float(xi[0]), "m_b": float(xi[1]), "nll_per_meas": f})
             if f < best["f"] * (1.0 - icfg.stall_rtol):
                 best.update(f=f, theta=np.array(theta), stall=0)
@@ -663,7 +691,7 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
                 best["stall"] += 1
                 if best["stall"] >= icfg.stall_evals:
                     raise _Stalled
-            return f, grad * xi / n_meas
+            return f, grad * xi / n_used
 
         try:
             res = minimize(
@@ -684,6 +712,8 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         runs.append(
             {
                 "seed": int(seed),
+                "n_used": int(n_used),
+                "foot_samples_used": int(weight_np[:, 1].sum()),
                 "kd_hat": float(xi_hat[0]),
                 "m_b_hat": float(xi_hat[1]),
                 "rel_err_kd": float(rel_err[0]),
@@ -698,7 +728,7 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
                 "history": history,
             }
         )
-    crlb = height_crlb(fit, truth, icfg.noise_m)
+    crlb = height_crlb(fit, truth, icfg.noise_m, foot_flight_weights(z_true, sim.inertia.foot_radius_m))
     sim.set_params(sim.cfg.contact_kd_ns_m, sim.nominal_body_mass_kg)
     e_true = restitution_from_kd(icfg.true_kd_ns_m, sim.cfg.contact_ke_n_m, sim.inertia.foot_mass_kg)
     return {

@@ -93,16 +93,31 @@ def test_height_loss_kernel_matches_numpy():
     z_sim = np.zeros((n_samples, 2))
     z_meas_wp = wp.array(z_meas.astype(np.float32), dtype=float, device="cpu")
     index = wp.array([0, 1], dtype=int, device="cpu")
+    weight = np.array([[1.0, 1.0], [1.0, 0.0], [0.5, 1.0]])
+    weight_wp = wp.array(weight.astype(np.float32), dtype=float, device="cpu")
     for k in range(n_samples):
         z_sim[k] = rng.normal(0.1, 0.01, size=2)
         body_q[:, 2] = z_sim[k]
         q = wp.array(body_q, dtype=wp.transform, device="cpu")
         wp.launch(
-            S.height_loss_kernel, dim=2, inputs=[q, index, z_meas_wp, k, 1.0 / sigma], outputs=[loss], device="cpu"
+            S.height_loss_kernel,
+            dim=2,
+            inputs=[q, index, z_meas_wp, weight_wp, k, 1.0 / sigma],
+            outputs=[loss],
+            device="cpu",
         )
     z_sim32 = z_sim.astype(np.float32).astype(np.float64)
     z_meas32 = z_meas.astype(np.float32).astype(np.float64)
-    assert float(loss.numpy()[0]) == pytest.approx(S.height_loss_np(z_sim32, z_meas32, sigma), rel=1e-4)
+    assert float(loss.numpy()[0]) == pytest.approx(S.height_loss_np(z_sim32, z_meas32, sigma, weight), rel=1e-4)
+
+
+def test_foot_flight_weights_cut_at_relanding():
+    r = 0.01
+    foot = np.array([0.010, 0.0095, 0.012, 0.014, 0.012, 0.0101, 0.0098, 0.0099, 0.0101])
+    z = np.stack([np.linspace(0.13, 0.10, len(foot)), foot], axis=1)
+    w = S.foot_flight_weights(z, r)
+    np.testing.assert_array_equal(w[:, 0], 1.0)
+    np.testing.assert_array_equal(w[:, 1], [1, 1, 1, 1, 1, 1, 0, 0, 0])
 
 
 @pytest.fixture(scope="module")
