@@ -59,8 +59,9 @@ class RewardConfig:
     """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.5 m/s error."""
     w_lat_vel: float = 1.0
     """Lateral velocity penalty [s^2/m^2]: -0.25 at 0.5 m/s sideways drift."""
-    w_yaw_rate: float = 0.05
-    """Yaw-rate penalty [s^2/rad^2]: -0.2 at 2 rad/s (the heading is not observed, only its rate)."""
+    w_yaw_rate: float = 0.2
+    """Yaw-rate penalty [s^2/rad^2]: -0.8 at 2 rad/s. At 0.05, CPU training spun the hopper at ~1.2 rad/s (an
+    episode-mean omega_z^2 of 1.44 cost 0.07 per step, nothing against the manifold's 6)."""
     w_upright: float = 1.0
     """Tilt penalty: -(1 - cos tilt), mild near upright (0.034 at 15 deg of pitch), 1 at 90 deg."""
     w_action_rate: float = 0.05
