@@ -1328,8 +1328,8 @@ def comparison_table(results: list[tuple[str, dict]]) -> str:
     p_ref = ref["mean_power_w"]["mean"]
     lines = [
         f"| policy | mean power [W] | P_flight [W] | P_stance [W] | reduction by {ref_label} [%] | "
-        "v_x RMS error [m/s] | apex error [m] | hop freq [Hz] | CoT | falls |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "v_x RMS error [m/s] | apex error [m] | hop freq [Hz] | CoT | falls | envs x s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, m in results:
         p = m["mean_power_w"]["mean"]
@@ -1344,7 +1344,8 @@ def comparison_table(results: list[tuple[str, dict]]) -> str:
             f"| {label} | {_fmt(m['mean_power_w'], 2)} | {_fmt(m['mean_power_flight_w'], 2)} | "
             f"{_fmt(m['mean_power_stance_w'], 2)} | {red} | {_fmt(m['vx_rms_error'], 3)} | "
             f"{_fmt(m['apex_height_error'], 3)} | {_fmt(m['hop_frequency_hz'], 2)} | "
-            f"{_fmt(m['cost_of_transport'], 2)} | {int(sum(falls))} |"
+            f"{_fmt(m['cost_of_transport'], 2)} | {int(sum(falls))} | "
+            f"{m['settings']['num_envs']} x {m['settings']['duration_s']:g} |"
         )
     return "\n".join(lines) + "\n"
 
