@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopnewton import REPO_ROOT
+from hopnewton import DEFAULT_ASSET, REPO_ROOT
 
 G = 9.81
 DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
@@ -443,6 +443,11 @@ def build_env_config(source: PolicySource, args: EvalArgs, num_envs: int, vx_ran
             raise EvalError(
                 f"config.json of {source.path} does not fit task {source.task}: {_first_line(exc)}"
             ) from None
+    asset = Path(env_cfg.sim.asset)
+    if not asset.is_file() and asset.name == DEFAULT_ASSET.name and DEFAULT_ASSET.is_file():
+        # A run trained in another checkout (e.g. on a GPU host) names that checkout's asset: use this one's.
+        print(f"note: {asset} not found; using {DEFAULT_ASSET}", file=sys.stderr)
+        env_cfg = replace(env_cfg, sim=replace(env_cfg.sim, asset=DEFAULT_ASSET))
     dt = env_cfg.sim.control_dt_s
     try:
         env_cfg = replace(

@@ -336,3 +336,19 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     _fails(["--policy", "hover", "--duration", "0"], capsys, "--duration must be positive")
     _fails(["--policy", "hover", "--task", "hop_sideways"], capsys, "unknown task")
     _fails(["--compare", str(tmp_path / "nope.pt")], capsys, "checkpoint not found")
+
+
+def test_env_config_comes_from_the_run_with_this_checkouts_asset():
+    import tasks
+    from hopnewton import DEFAULT_ASSET
+    from hopnewton.config import to_jsonable
+
+    cfg, _ = tasks.load("hop_forward")
+    run_env = to_jsonable(cfg)
+    run_env["sim"]["asset"] = "/gpu-host/checkout/usd/hopper.usda"
+    run_env["motor"]["tau_s"] = 0.03  # a physics override of the training run is kept
+    source = ev.PolicySource("checkpoint", "x", "hop_forward", None, (0.0, 2.0), (0.35, 0.65), {"env": run_env})
+    out = ev.build_env_config(source, ev.EvalArgs(policy="hover", duration_s=3.0), 4, (1.0, 1.0), 0.5)
+    assert out.sim.asset == DEFAULT_ASSET and out.motor.tau_s == 0.03
+    assert (out.num_envs, out.vx_cmd_range, out.z_tgt_range) == (4, (1.0, 1.0), (0.5, 0.5))
+    assert not out.randomization.enabled and out.init_vx_fraction == (0.0, 0.0) and out.episode_length_s > 3.0
