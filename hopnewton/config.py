@@ -26,7 +26,8 @@ def _parse_value(text: str) -> Any:
 
 def _coerce(key: str, old: Any, new: Any) -> Any:
     """``new`` converted to the type of ``old``, or OverrideError."""
-    if old is None or isinstance(new, type(old)) and not (isinstance(old, int) and isinstance(new, bool)):
+    int_from_bool = isinstance(old, int) and not isinstance(old, bool) and isinstance(new, bool)
+    if old is None or isinstance(new, type(old)) and not int_from_bool:
         return new
     if isinstance(old, bool):
         raise OverrideError(f"override {key}: expected true/false (True/False), got {new!r}")

@@ -101,3 +101,27 @@ def test_corrupt_checkpoint(tmp_path, capsys):
     assert main(["--device", "cpu", "--log-root", str(tmp_path / "logs"), "--resume", str(bad)]) == 2
     assert "cannot read checkpoint" in capsys.readouterr().err
     assert bad.read_bytes() == b"not a checkpoint"
+
+
+def test_overrides_reach_nested_and_frozen_configs():
+    import tasks
+    from hopnewton.config import OverrideError, apply_override
+
+    env_cfg, ppo_cfg = tasks.load("hop_forward")
+    root = {"env": env_cfg, "ppo": ppo_cfg}
+    for item in (
+        "env.reward.manifold_spring_energy=True",
+        "env.reward.w_eff=1",
+        "env.motor.tau_s=0.03",
+        "env.vx_cmd_range=(0.5,1.5)",
+        "ppo.algorithm.schedule=fixed",
+    ):
+        apply_override(root, item)
+    env_cfg = root["env"]
+    assert env_cfg.reward.manifold_spring_energy is True and env_cfg.reward.w_eff == 1.0
+    assert env_cfg.motor.tau_s == 0.03 and env_cfg.vx_cmd_range == (0.5, 1.5)
+    assert root["ppo"]["algorithm"]["schedule"] == "fixed"
+    with pytest.raises(OverrideError, match="tau_s"):
+        apply_override(root, "env.motor.tau_s=-1.0")  # MotorConfig validation names the field
+    with pytest.raises(OverrideError, match="num_envs"):
+        apply_override(root, "env.num_envs=True")
