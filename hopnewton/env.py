@@ -363,9 +363,12 @@ class HopEnv:
         self.sim = HopperSim(cfg.num_envs, cfg.device, cfg.sim, cfg.motor.yaw_torque_per_thrust)
         dev = self.sim.device
         self.wp_device = dev
+        self._torch_stream = None
         if dev.is_cuda:
-            # Warp launches on torch's current stream, so torch ops and graph replays are ordered.
-            wp.set_stream(wp.stream_from_torch(torch.cuda.current_stream(torch.device(str(dev)))), device=dev)
+            # Warp keeps its own stream (graphs cannot be captured on torch's legacy default stream); the two
+            # are ordered by stream waits around every replay, with no host sync.
+            self._torch_stream = wp.stream_from_torch(torch.cuda.current_stream(torch.device(str(dev))))
+            self._warp_stream = wp.get_stream(dev)
         self.control_dt = cfg.sim.control_dt_s
         self.max_episode_length = int(round(cfg.episode_length_s / self.control_dt))
         n = self.num_envs
@@ -441,6 +444,7 @@ class HopEnv:
         self._bad_actions_t = t(self.bad_actions)
         self._nonfinite_t = t(self.nonfinite)
         self._step_graph = CapturedStep(self._step_device, dev, enabled=cfg.use_graph)
+        wp.synchronize_device(dev)
 
     # ---------------------------------------------------------------------------------- set-up
 
@@ -659,7 +663,11 @@ class HopEnv:
     def step(self, actions: torch.Tensor):
         """Advance all envs by one control step. Returns (obs, rewards, dones, extras), all copies."""
         self._actions_t.copy_(actions.reshape(self.num_envs, self.num_actions))
+        if self._torch_stream is not None:
+            self._warp_stream.wait_stream(self._torch_stream)
         self._step_graph()
+        if self._torch_stream is not None:
+            self._torch_stream.wait_stream(self._warp_stream)
         obs = self.get_observations()
         rewards = self._reward_t.clone()
         dones = self._done_t.clone().to(torch.long)

@@ -554,9 +554,9 @@ class IdentConfig:
     """Gaussian noise std on every measured height [m] (0.1 mm, a good motion-capture system)."""
     seeds: list[int] = field(default_factory=lambda: [0])
     max_iter: int = 60
-    stall_rtol: float = 1.0e-5
+    stall_rtol: float = 1.0e-4
     """Stop when the best objective has not dropped by this fraction ..."""
-    stall_evals: int = 5
+    stall_evals: int = 4
     """... for this many evaluations in a row."""
 
     def validate(self) -> None:
@@ -804,6 +804,10 @@ def run_study(
         _check_positive("touchdown velocity", v)
     if not leg_k_n_m or not v_td_m_s or not seeds:
         raise ValueError("need at least one leg stiffness, one touchdown velocity and one seed")
+    try:
+        wp.get_device(device)
+    except Exception as exc:  # Warp raises ValueError or RuntimeError depending on the identifier
+        raise ValueError(f"unknown Warp device {device!r}: {exc}") from None
     t_start = time.perf_counter()
     cfg = ImpactConfig(device=device)
     icfg = IdentConfig(seeds=seeds, duration_s=preset["id_duration_s"])
@@ -816,6 +820,7 @@ def run_study(
         "kd_ns_m": cfg.contact_kd_ns_m,
         "contact_ke_n_m": cfg.contact_ke_n_m,
         "foot_mass_kg": m_f,
+        "foot_radius_m": sim.inertia.foot_radius_m,
         "zeta": damping_ratio(cfg.contact_kd_ns_m, cfg.contact_ke_n_m, m_f),
         "e_closed_form": restitution_from_kd(cfg.contact_kd_ns_m, cfg.contact_ke_n_m, m_f),
         "e_sim": e_sim,
@@ -839,6 +844,16 @@ def run_study(
                 f"tape-vs-eq1 kd {row['tape_vs_eq1_rel_err'][0]:.3f}"
             )
     sim.set_params(cfg.contact_kd_ns_m, sim.nominal_body_mass_kg, nominal_k)
+
+    window_check = []
+    if not quick:
+        long_window = TouchdownSim(ImpactConfig(device=device, window_s=6.0e-3), max_steps=32)
+        v_ref = 1.0 if 1.0 in v_td_m_s else v_td_m_s[0]
+        for k in leg_k_n_m:
+            row = impact_point(long_window, k, v_ref)
+            row["window_s"] = 6.0e-3
+            window_check.append(row)
+            log(f"window 6 ms k={k:.0f}: cond={row['cond_J_rel']:.2f}")
 
     dt_check = []
     if not quick:
@@ -876,6 +891,7 @@ def run_study(
         "leg_spring_check": spring,
         "sweep": sweep,
         "dt_check": dt_check,
+        "window_check": window_check,
         "identification": ident,
         "identification_0p5mm": ident_noisy,
         "runtime_s": time.perf_counter() - t_start,
@@ -899,9 +915,17 @@ def make_figures(results: dict, fig_dir: str | Path) -> list[str]:
     for v in vs:
         rows = sorted((r for r in sweep if r["v_td_m_s"] == v), key=lambda r: r["leg_k_n_m"])
         ax[0].loglog([r["leg_k_n_m"] for r in rows], [r["cond_J_rel"] for r in rows], "o-", label=f"v_td={v:g} m/s")
+    wc = sorted(results.get("window_check") or [], key=lambda r: r["leg_k_n_m"])
+    if wc:
+        ax[0].loglog(
+            [r["leg_k_n_m"] for r in wc],
+            [r["cond_J_rel"] for r in wc],
+            "k--",
+            label=f"v_td={wc[0]['v_td_m_s']:g}, 6 ms window",
+        )
     ax[0].axvline(results["nominal"]["leg_k_n_m"], color="0.6", ls=":", label="Table I k")
     ax[0].set_xlabel("leg stiffness k [N/m]")
-    ax[0].set_ylabel("cond(J_xi), relative parameters")
+    ax[0].set_ylabel(f"cond(J_xi), relative parameters, {results['config']['window_s'] * 1e3:g} ms window")
     ax[0].set_title("eq. (1) gives cond = inf (mass column 0)")
     ax[0].legend(fontsize=8)
     v_ref = 1.0 if 1.0 in vs else vs[0]
@@ -955,6 +979,10 @@ def make_figures(results: dict, fig_dir: str | Path) -> list[str]:
     foot_ax.plot(t_ms, z_meas[:, 1] * 1e3, ".", ms=3, color="C3", label="foot z measured")
     foot_ax.plot(t_ms, z_true[:, 1] * 1e3, "-", lw=1, color="C3", label="foot z truth")
     foot_ax.set_ylabel("foot centre height [mm]", color="C3")
+    used = foot_flight_weights(z_meas, results["restitution"].get("foot_radius_m", 0.01))[:, 1]
+    if used.min() == 0.0:
+        t_cut = t_ms[int(np.argmin(used))]
+        foot_ax.axvspan(t_cut, t_ms[-1], color="C3", alpha=0.07, label="foot samples not fitted")
     ax[0].set_xlabel("time after touchdown [ms]")
     ax[0].set_ylabel("body COM height [mm]", color="C0")
     ax[0].set_title(f"touchdown at {cfg['v_td_m_s']} m/s, noise {cfg['noise_m'] * 1e3:g} mm, seed {run['seed']}")
@@ -977,3 +1005,76 @@ def make_figures(results: dict, fig_dir: str | Path) -> list[str]:
     plt.close(fig)
     paths.append(str(p))
     return paths
+
+
+def markdown_tables(results: dict) -> str:
+    """The tables of docs/SENSITIVITY.md, rendered from a results dict (docs/sensitivity.json)."""
+    sweep = results["sweep"]
+    ks = sorted({r["leg_k_n_m"] for r in sweep})
+    vs = sorted({r["v_td_m_s"] for r in sweep})
+    by = {(r["leg_k_n_m"], r["v_td_m_s"]): r for r in sweep}
+    out = ["cond(J_rel), rows leg stiffness k [N/m], columns touchdown speed v_td [m/s]:", ""]
+    out.append("| k \\ v_td | " + " | ".join(f"{v:g}" for v in vs) + " |")
+    out.append("|---" * (len(vs) + 1) + "|")
+    for k in ks:
+        out.append(f"| {k:g} | " + " | ".join(f"{by[(k, v)]['cond_J_rel']:.1f}" for v in vs) + " |")
+    v_ref = 1.0 if 1.0 in vs else vs[0]
+    out += [
+        "",
+        f"Per stiffness at v_td = {v_ref:g} m/s (J_rel columns: d(qdot+/v_td)/d ln kd, d(qdot+/v_td)/d ln m_b):",
+        "",
+    ]
+    out.append(
+        "| k [N/m] | qdot+ vz_b, qd_leg [m/s] | kd column (vz_b, qd_leg) | m_b column (vz_b, qd_leg) | cond | "
+        "tape vs FD err kd / m_b | tape vs eq. (1) err, kd column |"
+    )
+    out.append("|---|---|---|---|---|---|---|")
+    for k in ks:
+        r = by[(k, v_ref)]
+        j = np.array(r["J_rel"])
+        q = r["qdot_plus"]
+        fd = r["tape_vs_fd_rel_err"]
+        out.append(
+            f"| {k:g} | {q[2]:.3f}, {q[6]:.3f} | {j[2, 0]:+.4f}, {j[6, 0]:+.4f} | {j[2, 1]:+.4f}, {j[6, 1]:+.4f} | "
+            f"{r['cond_J_rel']:.1f} | {fd[0]:.1%} / {fd[1]:.1%} | {r['tape_vs_eq1_rel_err'][0]:.1%} |"
+        )
+    worst = max(sweep, key=lambda r: max(r["tape_vs_fd_rel_err"]))
+    out += [
+        "",
+        f"Worst tape-vs-FD column error over all {len(sweep)} points: {max(worst['tape_vs_fd_rel_err']):.1%} "
+        f"(k = {worst['leg_k_n_m']:g} N/m, v_td = {worst['v_td_m_s']:g} m/s); median "
+        f"{np.median([max(r['tape_vs_fd_rel_err']) for r in sweep]):.2%}.",
+    ]
+    for name, rows in (("window_check", results.get("window_check")), ("dt_check", results.get("dt_check"))):
+        if rows:
+            out += ["", f"{name}:", "", "| k [N/m] | window [ms] | dt [ms] | cond | e_sim | kd col | m_b col |"]
+            out.append("|---|---|---|---|---|---|---|")
+            for r in rows:
+                j = np.array(r["J_rel"])
+                out.append(
+                    f"| {r['leg_k_n_m']:g} | {r.get('window_s', results['config']['window_s']) * 1e3:g} | "
+                    f"{r.get('dt_s', results['config']['dt_s']) * 1e3:g} | {r['cond_J_rel']:.1f} | {r['e_sim']:.3f} | "
+                    f"{np.linalg.norm(j[:, 0]):.4f} | {np.linalg.norm(j[:, 1]):.4f} |"
+                )
+    for name in ("identification", "identification_0p5mm"):
+        ident = results.get(name)
+        if not ident:
+            continue
+        c = ident["config"]
+        out += [
+            "",
+            f"{name}: truth kd = {c['true_kd_ns_m']:g} N s/m (e_closed_form = {ident['e_true']:.3f}), "
+            f"m_b = {c['true_body_mass_kg']:g} kg; guess kd = {c['guess_kd_ns_m']:g}, "
+            f"m_b = {c['guess_body_mass_kg']:g}; "
+            f"v_td = {c['v_td_m_s']:g} m/s, {c['duration_s'] * 1e3:g} ms, noise {c['noise_m'] * 1e3:g} mm; "
+            f"CRLB rel. std kd {ident['crlb_rel_std']['kd']:.2%}, m_b {ident['crlb_rel_std']['m_b']:.3%}",
+            "",
+            "| seed | kd_hat | rel err kd | m_b_hat [kg] | rel err m_b | evaluations | time [s] |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in ident["runs"]:
+            out.append(
+                f"| {r['seed']} | {r['kd_hat']:.4f} | {r['rel_err_kd']:+.2%} | {r['m_b_hat']:.5f} | "
+                f"{r['rel_err_m_b']:+.3%} | {r['evaluations']} | {r['time_s']:.1f} |"
+            )
+    return "\n".join(out) + "\n"

@@ -30,16 +30,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--velocity", type=float, nargs="+", help="touchdown speeds [m/s] (overrides the preset)")
     parser.add_argument("--seeds", type=int, nargs="+", help="identification noise seeds (overrides the preset)")
     parser.add_argument("--json", default=str(REPO / "docs" / "sensitivity.json"), help="output JSON")
+    parser.add_argument(
+        "--tables", metavar="JSON", help="print the markdown tables of an existing results JSON and exit"
+    )
     parser.add_argument("--fig-dir", default=str(REPO / "docs" / "figures"), help="output folder for the plots")
     args = parser.parse_args(argv)
+    if not args.tables:
+        for folder in (Path(args.json).parent, Path(args.fig_dir)):
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                parser.error(f"cannot create output folder {folder}: {exc}")
 
     import os
 
     os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache" / "warp"))
     import warp as wp
 
-    wp.config.quiet = True
-    from hopnewton.sensitivity import make_figures, run_study
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or per-module load lines
+    from hopnewton.sensitivity import make_figures, markdown_tables, run_study
+
+    if args.tables:
+        try:
+            print(markdown_tables(json.loads(Path(args.tables).read_text())), end="")
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"sensitivity.py: error: cannot read results {args.tables}: {exc}", file=sys.stderr)
+            return 2
+        return 0
 
     try:
         results = run_study(
@@ -48,9 +65,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"sensitivity.py: error: {exc}", file=sys.stderr)
         return 2
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
-    for p in make_figures(results, args.fig_dir):
+    try:
+        Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+        paths = make_figures(results, args.fig_dir)
+    except OSError as exc:
+        print(f"sensitivity.py: error: cannot write results: {exc}", file=sys.stderr)
+        return 2
+    for p in paths:
         print(f"wrote {p}")
     print(f"wrote {args.json} ({results['runtime_s']:.1f} s)")
     return 0
