@@ -554,6 +554,8 @@ class IdentConfig:
     """Gaussian noise std on every measured height [m] (0.1 mm, a good motion-capture system)."""
     seeds: list[int] = field(default_factory=lambda: [0])
     max_iter: int = 60
+    foot_cut: bool = True
+    """Fit foot heights only until the foot lands again (``foot_flight_weights``); False fits all samples."""
     stall_rtol: float = 1.0e-4
     """Stop when the best objective has not dropped by this fraction ..."""
     stall_evals: int = 4
@@ -673,7 +675,9 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         rng = np.random.default_rng(seed)
         z_meas_np = z_true + rng.normal(0.0, icfg.noise_m, size=z_true.shape)
         z_meas = wp.array(z_meas_np.astype(np.float32), dtype=float, device=sim.device)
-        weight_np = foot_flight_weights(z_meas_np, sim.inertia.foot_radius_m)
+        weight_np = (
+            foot_flight_weights(z_meas_np, sim.inertia.foot_radius_m) if icfg.foot_cut else np.ones_like(z_meas_np)
+        )
         weight = wp.array(weight_np.astype(np.float32), dtype=float, device=sim.device)
         n_used = float(weight_np.sum())
         history = []
@@ -728,7 +732,8 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
                 "history": history,
             }
         )
-    crlb = height_crlb(fit, truth, icfg.noise_m, foot_flight_weights(z_true, sim.inertia.foot_radius_m))
+    w_true = foot_flight_weights(z_true, sim.inertia.foot_radius_m) if icfg.foot_cut else np.ones_like(z_true)
+    crlb = height_crlb(fit, truth, icfg.noise_m, w_true)
     sim.set_params(sim.cfg.contact_kd_ns_m, sim.nominal_body_mass_kg)
     e_true = restitution_from_kd(icfg.true_kd_ns_m, sim.cfg.contact_ke_n_m, sim.inertia.foot_mass_kg)
     return {
@@ -742,6 +747,92 @@ def identify(sim: TouchdownSim, icfg: IdentConfig) -> dict:
         "max_abs_rel_err_kd": max(abs(r["rel_err_kd"]) for r in runs),
         "max_abs_rel_err_m_b": max(abs(r["rel_err_m_b"]) for r in runs),
     }
+
+
+def diagnostics(sim: TouchdownSim) -> dict:
+    """The evidence behind three statements of docs/SENSITIVITY.md (all at the nominal kd, m_b).
+
+    fd_steps: tape vs central FD with 2.5 % and 5 % steps and vs the slope of a cubic fit over
+    +-10 % (8 points), for the two worst sweep columns: FD noise (k = 25, v = 0.5, m_b column) and a
+    damper-switching kink (k = 3000, v = 0.5, kd column). foot_vz: the foot's vertical velocity at
+    each step of the window for the latter. double_backward: the mass gradient of qdot_leg after a
+    2-step touchdown from a first and a second backward pass over one tape. loss_steps: the
+    noise-free NLL per sample along kd (true m_b) of the identification data, all samples and with
+    the foot cut at re-landing.
+    """
+    kd0, m0, k_nom = sim.cfg.contact_kd_ns_m, sim.nominal_body_mass_kg, sim.nominal_leg_k_n_m
+    out: dict = {"fd_steps": []}
+    for k, v, col in ((25.0, 0.5, 1), (3000.0, 0.5, 0)):
+        sim.set_params(kd0, m0, k)
+        jac, _ = sim.qdot_jacobian(v)
+        p0 = (kd0, m0)[col]
+        rel = np.array([-0.1, -0.075, -0.05, -0.025, 0.025, 0.05, 0.075, 0.1])
+        ys = []
+        for r in rel:
+            xi = [kd0, m0]
+            xi[col] = p0 * (1.0 + r)
+            sim.set_params(xi[0], xi[1], k)
+            ys.append(sim.qdot_after(v))
+        ys = np.array(ys)
+        entry = {"leg_k_n_m": k, "v_td_m_s": v, "param": ("kd", "m_b")[col]}
+        for row, name in ((2, "vz_b"), (LEG_DOF, "qd_leg")):
+            entry[name] = {
+                "tape": float(jac[row, col]),
+                "fd_2.5pct": float((ys[4, row] - ys[3, row]) / (0.05 * p0)),
+                "fd_5pct": float((ys[5, row] - ys[2, row]) / (0.1 * p0)),
+                "cubic_fit": float(np.polyfit(rel * p0, ys[:, row], 3)[-2]),
+            }
+        out["fd_steps"].append(entry)
+    sim.set_params(kd0, m0, 3000.0)
+    q0, qd0 = sim.touchdown_state(0.5)
+    foot_vz = []
+    sim.rollout(q0, qd0, sim.window_steps, on_step=lambda i, s: foot_vz.append(float(s.body_qd.numpy()[sim.foot][2])))
+    out["foot_vz_k3000_v0p5"] = foot_vz
+
+    sim.set_params(kd0, m0, k_nom)
+    q0, qd0 = sim.touchdown_state(1.0)
+    tape = wp.Tape()
+    with tape:
+        sim.rollout(q0, qd0, 2)
+    joint_qd = sim.states[2].joint_qd
+    seed = np.zeros(7, np.float32)
+    seed[LEG_DOF] = 1.0
+    grads = []
+    for _ in range(2):
+        tape.backward(grads={joint_qd: wp.array(seed, dtype=float, device=sim.device)})
+        grads.append(float(sim.param_grads()[1]))
+        tape.zero()
+    tape.reset()
+    h = 0.05 * m0
+    outs = []
+    for sign in (1.0, -1.0):
+        sim.set_params(kd0, m0 + sign * h)
+        sim.rollout(q0, qd0, 2)
+        outs.append(float(sim.states[2].joint_qd.numpy()[LEG_DOF]))
+    sim.set_params(kd0, m0)
+    out["double_backward"] = {
+        "dqd_leg_dm_b_first": grads[0],
+        "dqd_leg_dm_b_second": grads[1],
+        "dqd_leg_dm_b_fd": (outs[0] - outs[1]) / (2.0 * h),
+    }
+
+    icfg = IdentConfig()
+    fit = HeightFit(sim, icfg)
+    z_true = fit.heights(icfg.true_kd_ns_m, icfg.true_body_mass_kg)
+    w_cut = foot_flight_weights(z_true, sim.inertia.foot_radius_m)
+    rows = []
+    for kd in (7.95, 7.975, 8.0, 8.025):
+        z = fit.heights(kd, icfg.true_body_mass_kg)
+        rows.append(
+            {
+                "kd": kd,
+                "nll_all": height_loss_np(z, z_true, icfg.noise_m) / z.size,
+                "nll_cut": height_loss_np(z, z_true, icfg.noise_m, w_cut) / float(w_cut.sum()),
+            }
+        )
+    out["loss_steps"] = rows
+    sim.set_params(kd0, m0, k_nom)
+    return out
 
 
 def leg_spring_check(sim: TouchdownSim, v_td_m_s: float = 1.0, duration_s: float = 0.08) -> dict:
@@ -869,10 +960,14 @@ def run_study(
         f"identification: max |rel err| kd {ident['max_abs_rel_err_kd']:.4f}, m_b {ident['max_abs_rel_err_m_b']:.4f} "
         f"(CRLB std {ident['crlb_rel_std']['kd']:.4f}, {ident['crlb_rel_std']['m_b']:.4f})"
     )
-    ident_noisy = None
+    ident_noisy = ident_all = diag = None
     if not quick:
         noisy = IdentConfig(seeds=[0], duration_s=icfg.duration_s, noise_m=5.0e-4)
         ident_noisy = identify(sim, noisy)
+        log("identification with all foot samples (no cut at re-landing)")
+        ident_all = identify(sim, IdentConfig(seeds=seeds, duration_s=icfg.duration_s, foot_cut=False))
+        log("diagnostics")
+        diag = diagnostics(sim)
         log(f"identification at 0.5 mm noise: rel err kd {ident_noisy['runs'][0]['rel_err_kd']:.4f}")
 
     return {
@@ -894,6 +989,8 @@ def run_study(
         "window_check": window_check,
         "identification": ident,
         "identification_0p5mm": ident_noisy,
+        "identification_all_samples": ident_all,
+        "diagnostics": diag,
         "runtime_s": time.perf_counter() - t_start,
     }
 
@@ -1056,7 +1153,7 @@ def markdown_tables(results: dict) -> str:
                     f"{r.get('dt_s', results['config']['dt_s']) * 1e3:g} | {r['cond_J_rel']:.1f} | {r['e_sim']:.3f} | "
                     f"{np.linalg.norm(j[:, 0]):.4f} | {np.linalg.norm(j[:, 1]):.4f} |"
                 )
-    for name in ("identification", "identification_0p5mm"):
+    for name in ("identification", "identification_0p5mm", "identification_all_samples"):
         ident = results.get(name)
         if not ident:
             continue
@@ -1077,4 +1174,29 @@ def markdown_tables(results: dict) -> str:
                 f"| {r['seed']} | {r['kd_hat']:.4f} | {r['rel_err_kd']:+.2%} | {r['m_b_hat']:.5f} | "
                 f"{r['rel_err_m_b']:+.3%} | {r['evaluations']} | {r['time_s']:.1f} |"
             )
+    diag = results.get("diagnostics")
+    if diag:
+        out += ["", "diagnostics, finite-difference step study (J_xi entries):", ""]
+        out.append("| k [N/m] | v_td | param | entry | tape | FD 2.5 % | FD 5 % | cubic fit +-10 % |")
+        out.append("|---|---|---|---|---|---|---|---|")
+        for e in diag["fd_steps"]:
+            for name in ("vz_b", "qd_leg"):
+                d = e[name]
+                out.append(
+                    f"| {e['leg_k_n_m']:g} | {e['v_td_m_s']:g} | {e['param']} | {name} | {d['tape']:+.5f} | "
+                    f"{d['fd_2.5pct']:+.5f} | {d['fd_5pct']:+.5f} | {d['cubic_fit']:+.5f} |"
+                )
+        vz = ", ".join(f"{v:+.4f}" for v in diag["foot_vz_k3000_v0p5"])
+        out += ["", f"foot vz [m/s] per step, k = 3000 N/m, v_td = 0.5 m/s: {vz}"]
+        db = diag["double_backward"]
+        out += [
+            "",
+            f"double backward, d qd_leg / d m_b after 2 steps: first {db['dqd_leg_dm_b_first']:.5f}, "
+            f"second {db['dqd_leg_dm_b_second']:.5f}, FD {db['dqd_leg_dm_b_fd']:.5f}",
+            "",
+            "| kd | " + " | ".join(f"{r['kd']:g}" for r in diag["loss_steps"]) + " |",
+            "|---" * (len(diag["loss_steps"]) + 1) + "|",
+            "| NLL/sample, all samples | " + " | ".join(f"{r['nll_all']:.4f}" for r in diag["loss_steps"]) + " |",
+            "| NLL/sample, foot cut | " + " | ".join(f"{r['nll_cut']:.4f}" for r in diag["loss_steps"]) + " |",
+        ]
     return "\n".join(out) + "\n"
