@@ -76,7 +76,7 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         help="task: the task's PPO config (GPU-scale default); paper: Table II mapped onto rsl-rl (tasks/ppo.py)",
     )
     p.add_argument("overrides", nargs="*", metavar="key=value")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     return TrainArgs(
         a.task,
         a.num_envs,

@@ -125,3 +125,10 @@ def test_overrides_reach_nested_and_frozen_configs():
         apply_override(root, "env.motor.tau_s=-1.0")  # MotorConfig validation names the field
     with pytest.raises(OverrideError, match="num_envs"):
         apply_override(root, "env.num_envs=True")
+
+
+def test_overrides_may_sit_between_options():
+    from hopnewton.train import parse_args
+
+    args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_eff=0.3"])
+    assert args.overrides == ["ppo.save_interval=5", "env.reward.w_eff=0.3"] and args.run_name == "x"
