@@ -187,6 +187,23 @@ def termination_kernel(
 
 
 @wp.kernel
+def nonfinite_reward_kernel(
+    cause: wp.array[wp.int32],
+    termination_col: int,
+    w_termination: float,
+    terms: wp.array2d[float],
+    reward: wp.array[float],
+):
+    """An env whose state went non-finite gets only the termination penalty (its other terms are NaN)."""
+    env = wp.tid()
+    if cause[env] == 5:
+        for k in range(NUM_TERMS):
+            terms[env, k] = 0.0
+        terms[env, termination_col] = -1.0
+        reward[env] = -w_termination
+
+
+@wp.kernel
 def episode_accumulate_kernel(
     terms: wp.array2d[float],
     p_elec_mean: wp.array2d[float],
@@ -196,6 +213,7 @@ def episode_accumulate_kernel(
     v_x_cmd: wp.array[float],
     z_tgt: wp.array[float],
     terminated: wp.array[wp.int32],
+    cause: wp.array[wp.int32],
     done: wp.array[wp.bool],
     episode_length: wp.array[wp.int32],
     vz_prev: wp.array[float],
@@ -213,13 +231,14 @@ def episode_accumulate_kernel(
     for i in range(4):
         p += p_elec_mean[env, i]
     v = lin_vel_w[env]
-    ep_metrics[env, 0] = ep_metrics[env, 0] + p
-    ep_metrics[env, 1] = ep_metrics[env, 1] + wp.abs(v[0] - v_x_cmd[env])
-    if vz_prev[env] > 0.0 and v[2] <= 0.0 and contact[env] == 0:
-        ep_metrics[env, 2] = ep_metrics[env, 2] + wp.abs(pos_w[env][2] - z_tgt[env])
-        apex_count[env] = apex_count[env] + 1
-    vz_prev[env] = v[2]
-    ep_metrics[env, 3] = ep_metrics[env, 3] + float(contact[env])
+    if cause[env] != 5:  # a non-finite state contributes no kinematic metrics
+        ep_metrics[env, 0] = ep_metrics[env, 0] + p
+        ep_metrics[env, 1] = ep_metrics[env, 1] + wp.abs(v[0] - v_x_cmd[env])
+        if vz_prev[env] > 0.0 and v[2] <= 0.0 and contact[env] == 0:
+            ep_metrics[env, 2] = ep_metrics[env, 2] + wp.abs(pos_w[env][2] - z_tgt[env])
+            apex_count[env] = apex_count[env] + 1
+        vz_prev[env] = v[2]
+        ep_metrics[env, 3] = ep_metrics[env, 3] + float(contact[env])
     if done[env]:
         steps = float(wp.max(episode_length[env], 1))
         for k in range(NUM_TERMS):
@@ -609,6 +628,12 @@ class HopEnv:
             [self.terms, self.reward],
         )
         self._launch(
+            nonfinite_reward_kernel,
+            n,
+            [self.cause, TERM_NAMES.index("termination"), cfg.reward.w_termination],
+            [self.terms, self.reward],
+        )
+        self._launch(
             episode_accumulate_kernel,
             n,
             [
@@ -620,6 +645,7 @@ class HopEnv:
                 self.v_x_cmd,
                 self.z_tgt,
                 self.terminated,
+                self.cause,
                 self.done,
                 self.episode_length,
                 self.vz_prev,

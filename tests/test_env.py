@@ -82,8 +82,10 @@ def test_nonfinite_state_resets_and_counts(env):
     mask = wp.array(np.array([False, False, False, True]), dtype=wp.bool)
     env.sim.reset(mask, wp.array(q, dtype=float), wp.array(np.zeros((4, 7), np.float32), dtype=float))
     before = int(env.nonfinite.numpy()[3])
-    obs, _, dones, extras = env.step(torch.zeros(4, 4))
+    obs, rew, dones, extras = env.step(torch.zeros(4, 4))
     assert dones[3] == 1 and not extras["time_outs"][3]
+    assert torch.isfinite(rew).all() and rew[3] == -env.cfg.reward.w_termination
+    assert all(torch.isfinite(v).all() for v in extras["log"].values())
     assert int(env.nonfinite.numpy()[3]) == before + 1
     assert torch.isfinite(obs["policy"]).all()
     obs, _, _, _ = env.step(torch.zeros(4, 4))
