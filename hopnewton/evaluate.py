@@ -1452,27 +1452,19 @@ def summary_line(metrics: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
+    from hopnewton import quiet_warp
+    from hopnewton.cli import run_cli
+    from hopnewton.model import AssetError
+
+    def body():
         args = parse_args(argv)
-        import warp as wp
+        quiet_warp()
+        if args.compare:
+            print(compare(args), end="")
+            print(f"[hopnewton] wrote {args.out / 'comparison.md'}")
+        else:
+            metrics = evaluate(args)
+            print(f"[hopnewton] {metrics['policy']['label']}: {summary_line(metrics)}")
+            print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
 
-        wp.config.log_level = wp.LOG_WARNING  # Warp 1.19: no init banner or module-load lines (config.quiet is gone)
-        from hopnewton.model import AssetError
-
-        try:
-            if args.compare:
-                print(compare(args), end="")
-                print(f"[hopnewton] wrote {args.out / 'comparison.md'}")
-            else:
-                metrics = evaluate(args)
-                print(f"[hopnewton] {metrics['policy']['label']}: {summary_line(metrics)}")
-                print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
-        except AssetError as exc:
-            raise EvalError(str(exc)) from None
-    except EvalError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return 0
+    return run_cli(body, (EvalError, AssetError))

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -458,20 +457,17 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        args = parse_args(argv)
-        import warp as wp
+    from hopnewton import quiet_warp
+    from hopnewton.cli import run_cli
+    from hopnewton.model import AssetError
 
-        wp.config.log_level = wp.LOG_WARNING
+    def body():
+        args = parse_args(argv)
+        quiet_warp()
         frames, _ = export(args)
         n_frames, n = frames.body_pos.shape[:2]
         print(f"[hopnewton] wrote {args.out}: {n} envs, {n_frames} frames at {frames.fps:g} fps")
         if args.still is not None:
             print(f"[hopnewton] wrote {args.still}")
-    except EvalError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return 0
+
+    return run_cli(body, (EvalError, AssetError))

@@ -227,7 +227,8 @@ def reward_terms_kernel(
 
     thrust_mean_n, p_elec_mean_w, p_mech_mean_w (N, 4): control-step means of the motor substeps [N, W, W].
     throttle, throttle_prev (N, 4): this and the previous step's sanitized actions. terminated (N,): 1 on a
-    failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate). leg_q (N,): leg compression [m] (spring energy).
+    failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate).
+    leg_q (N,): leg compression [m] (spring energy).
     """
     env = wp.tid()
     z = pos_w[env][2]

@@ -15,7 +15,6 @@ import contextlib
 import io
 import json
 import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,6 +237,9 @@ def train(args: TrainArgs) -> Path | None:
     env_cfg, ppo_cfg = build_configs(args)
     if args.resume:
         check_checkpoint(args.resume)
+    from hopnewton.model import read_asset
+
+    read_asset(env_cfg.sim.asset)  # a missing or malformed USD fails here, before anything is written
     import torch
 
     quiet_warp()
@@ -277,12 +279,7 @@ def train(args: TrainArgs) -> Path | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        train(parse_args(argv))
-    except TrainError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    return 0
+    from hopnewton.cli import run_cli
+    from hopnewton.model import AssetError
+
+    return run_cli(lambda: train(parse_args(argv)), (TrainError, AssetError))

@@ -85,6 +85,7 @@ def test_same_seed_same_first_losses(first_run, tmp_path):
         (["env.reward.w_phase=fast"], "env.reward.w_phase"),
         (["--num-envs", "0"], "--num-envs must be positive"),
         (["--resume", "/nonexistent/model_9.pt"], "checkpoint not found"),
+        (["env.sim.asset=/nonexistent/hopper.usda"], "hopper USD not found"),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, capsys, args, message):

@@ -1,0 +1,19 @@
+"""The one way the scripts turn user errors into a one-line message and an exit status."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+
+def run_cli(body: Callable[[], object], user_errors: tuple[type[BaseException], ...]) -> int:
+    """Run ``body``; a ``user_errors`` exception prints ``error: <message>`` and returns 2, Ctrl-C returns 130."""
+    try:
+        body()
+    except user_errors as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return 0
