@@ -499,10 +499,8 @@ class HopEnv:
         model.body_inv_inertia.assign(np.linalg.inv(inertia).astype(np.float32))
         solref = self._base_solref.copy()
         shape_body = model.shape_body.numpy()
-        authored = solref[:, 0] > 0
-        for shape in np.flatnonzero(authored):
-            world = shape_body[shape] // 2
-            solref[shape, 1] = contact_dampratio[world]
+        authored = np.flatnonzero(solref[:, 0] > 0)  # the hopper's colliders (the ground keeps its default)
+        solref[authored, 1] = contact_dampratio[shape_body[authored] // 2]
         model.mujoco.solref.assign(solref)
         self.sim.solver.notify_model_changed(
             newton.ModelFlags.BODY_INERTIAL_PROPERTIES | newton.ModelFlags.SHAPE_PROPERTIES

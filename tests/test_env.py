@@ -95,3 +95,20 @@ def test_nonfinite_state_resets_and_counts(env):
 def test_bad_env_config():
     with pytest.raises(ValueError, match="num_envs"):
         EnvConfig(num_envs=0)
+
+
+def test_mass_scale_reaches_the_solver():
+    """A 20 % heavier body sinks under the nominal hover thrust; the nominal one holds altitude."""
+    cfg = EnvConfig(num_envs=2, seed=0)
+    cfg.randomization.enabled = False
+    env = HopEnv(cfg)
+    env.set_physical_parameters(np.array([1.2, 1.0]), np.array([1.0, 1.0]))
+    q = np.tile(np.array([0, 0, 0.5, 0, 0, 0, 1, 0], np.float32), (2, 1))
+    mask = wp.array(np.ones(2, bool), dtype=wp.bool)
+    env.sim.reset(mask, wp.array(q, dtype=float), wp.array(np.zeros((2, 7), np.float32), dtype=float))
+    env.sim.rotor_thrust_n.fill_(env.sim.asset.total_mass_kg * 9.81 / 4)
+    for _ in range(20):
+        env.sim.step()
+    z = env.sim.pos_w.numpy()[:, 2]
+    assert abs(z[1] - 0.5) < 2e-3
+    assert z[0] < 0.5 - 0.02  # 0.2 x 0.089 kg extra: ~1.8 m/s^2 down for 0.2 s
