@@ -204,7 +204,7 @@ class HopperSim:
         num_envs: int,
         device: str = "cpu",
         config: SimConfig | None = None,
-        yaw_torque_per_thrust_m: float = 1.42e-10 / 3.27e-8,
+        yaw_torque_per_thrust_m: float | None = None,
     ):
         import newton
 
@@ -217,6 +217,10 @@ class HopperSim:
         self.state_0 = self.model.state()
         self.state_1 = self.model.state()
         self.control = self.model.control()
+        if yaw_torque_per_thrust_m is None:  # K_m / K_f of the default motor (Table I)
+            from hopnewton.motor import MotorConfig
+
+            yaw_torque_per_thrust_m = MotorConfig().yaw_torque_per_thrust
         self.yaw_torque_per_thrust_m = float(yaw_torque_per_thrust_m)
         n, dev = self.num_envs, self.device
         self.rotor_pos_b = wp.array(self.asset.rotor_pos_b.astype(np.float32), dtype=wp.vec3, device=dev)
