@@ -133,3 +133,14 @@ def test_overrides_may_sit_between_options():
 
     args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_eff=0.3"])
     assert args.overrides == ["ppo.save_interval=5", "env.reward.w_eff=0.3"] and args.run_name == "x"
+
+
+def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
+    """Under torchrun each rank builds its env on cuda:LOCAL_RANK with seed + RANK (no GPU needed to check)."""
+    from hopnewton.train import build_configs, parse_args
+
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setenv("LOCAL_RANK", "1")
+    monkeypatch.setenv("RANK", "1")
+    env_cfg, ppo_cfg = build_configs(parse_args(["--seed", "5", "--num-envs", "16"]))
+    assert env_cfg.device == "cuda:1" and env_cfg.seed == 6 and ppo_cfg["seed"] == 6
