@@ -86,3 +86,18 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     return obj
+
+
+def from_jsonable(default: Any, value: Any) -> Any:
+    """Rebuild ``default``'s type (nested dataclasses, tuples, paths) from the JSON ``value`` (``to_jsonable``)."""
+    if dataclasses.is_dataclass(default) and isinstance(value, dict):
+        kwargs = {}
+        for f in dataclasses.fields(default):
+            if f.name in value:
+                kwargs[f.name] = from_jsonable(getattr(default, f.name), value[f.name])
+        return dataclasses.replace(default, **kwargs)
+    if isinstance(default, tuple) and isinstance(value, list):
+        return tuple(value)
+    if isinstance(default, Path) and isinstance(value, str):
+        return Path(value)
+    return value

@@ -28,12 +28,13 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields, is_dataclass, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from hopnewton import DEFAULT_ASSET, REPO_ROOT
+from hopnewton.config import from_jsonable
 
 G = 9.81
 DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
@@ -415,21 +416,6 @@ def make_policy(source: PolicySource, env) -> Policy:
 # --------------------------------------------------------------------------------------------------- env
 
 
-def _from_jsonable(default, value):
-    """Rebuild ``default``'s type (nested dataclasses, tuples, paths) from the JSON ``value``."""
-    if is_dataclass(default) and isinstance(value, dict):
-        kwargs = {}
-        for f in fields(default):
-            if f.name in value:
-                kwargs[f.name] = _from_jsonable(getattr(default, f.name), value[f.name])
-        return replace(default, **kwargs)
-    if isinstance(default, tuple) and isinstance(value, list):
-        return tuple(value)
-    if isinstance(default, Path) and isinstance(value, str):
-        return Path(value)
-    return value
-
-
 def build_env_config(source: PolicySource, args: EvalArgs, num_envs: int, vx_range: tuple[float, float], z: float):
     """The task's EnvConfig (with the training run's physics from config.json) set up for evaluation."""
     import tasks
@@ -438,7 +424,7 @@ def build_env_config(source: PolicySource, args: EvalArgs, num_envs: int, vx_ran
     run_env = (source.run_config or {}).get("env")
     if run_env:  # the physics the policy was trained with (motor, sim, limits, randomization ranges)
         try:
-            env_cfg = _from_jsonable(env_cfg, run_env)
+            env_cfg = from_jsonable(env_cfg, run_env)
         except (TypeError, ValueError) as exc:
             raise EvalError(
                 f"config.json of {source.path} does not fit task {source.task}: {_first_line(exc)}"

@@ -233,6 +233,34 @@ def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
     return {"jit": jit_path, "onnx": onnx_path}
 
 
+def export_checkpoint(checkpoint: Path, out_dir: Path | None = None) -> dict[str, Path]:
+    """Export a run's ``model_*.pt`` (its run dir holds ``config.json``) as TorchScript + ONNX into ``out_dir``
+    (default: ``exported_<checkpoint stem>/`` beside it)."""
+    checkpoint = Path(checkpoint)
+    check_checkpoint(str(checkpoint))
+    config_path = checkpoint.parent / "config.json"
+    if not config_path.is_file():
+        raise TrainError(f"no config.json beside {checkpoint}: cannot tell its task and PPO config")
+    config = json.loads(config_path.read_text())
+    from rsl_rl.runners import OnPolicyRunner
+
+    import tasks
+    from hopnewton import DEFAULT_ASSET
+    from hopnewton.config import from_jsonable
+    from hopnewton.env import HopEnv
+
+    quiet_warp()
+    env_cfg, _ = tasks.load(config["task"])
+    env_cfg = from_jsonable(env_cfg, config["env"])
+    if not Path(env_cfg.sim.asset).is_file():  # trained in another checkout
+        env_cfg.sim.asset = DEFAULT_ASSET
+    env_cfg.num_envs, env_cfg.device = 1, "cpu"
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = OnPolicyRunner(HopEnv(env_cfg), config["ppo"], None, device="cpu")
+        runner.load(str(checkpoint), map_location="cpu")
+    return export_policy(runner, out_dir or checkpoint.parent / f"exported_{checkpoint.stem}", config["task"], env_cfg)
+
+
 def train(args: TrainArgs) -> Path | None:
     env_cfg, ppo_cfg = build_configs(args)
     if args.resume:

@@ -144,3 +144,14 @@ def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
     monkeypatch.setenv("RANK", "1")
     env_cfg, ppo_cfg = build_configs(parse_args(["--seed", "5", "--num-envs", "16"]))
     assert env_cfg.device == "cuda:1" and env_cfg.seed == 6 and ppo_cfg["seed"] == 6
+
+
+def test_export_checkpoint_matches_end_of_run_export(first_run, tmp_path):
+    from hopnewton.train import export_checkpoint
+
+    paths = export_checkpoint(first_run / "model_1.pt", tmp_path / "exp")
+    obs = torch.randn(5, 18)
+    a = torch.jit.load(str(paths["jit"]))(obs)
+    b = torch.jit.load(str(first_run / "exported" / "policy.pt"))(obs)
+    torch.testing.assert_close(a, b)
+    assert paths["onnx"].is_file()
