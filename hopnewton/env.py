@@ -378,7 +378,6 @@ class HopEnv:
         self.device = cfg.device
         self.num_envs = cfg.num_envs
         self.num_actions = 4
-        self.num_obs = OBS_DIM
         self.sim = HopperSim(cfg.num_envs, cfg.device, cfg.sim, cfg.motor.yaw_torque_per_thrust)
         dev = self.sim.device
         self.wp_device = dev
@@ -454,12 +453,10 @@ class HopEnv:
         self._reward_t = t(self.reward)
         self._done_t = t(self.done)
         self._time_out_t = t(self.time_out)
-        self._terminated_t = t(self.terminated)
         self._cause_t = t(self.cause)
         self._episode_length_t = t(self.episode_length)
         self._last_terms_t = t(self.last_terms)
         self._last_metrics_t = t(self.last_metrics)
-        self._terms_t = t(self.terms)
         self._bad_actions_t = t(self.bad_actions)
         self._nonfinite_t = t(self.nonfinite)
         self._step_graph = CapturedStep(self._step_device, dev, enabled=cfg.use_graph)
