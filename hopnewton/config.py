@@ -101,3 +101,22 @@ def from_jsonable(default: Any, value: Any) -> Any:
     if isinstance(default, Path) and isinstance(value, str):
         return Path(value)
     return value
+
+
+def run_env_config(task: str, run_env: dict | None):
+    """The task's EnvConfig with a training run's ``config.json`` "env" section applied (the physics the policy was
+    trained with). A run trained in another checkout (e.g. on a GPU host) names that checkout's asset: when that
+    file is not here, this checkout's ``usd/hopper.usda`` is used and a note is printed."""
+    import sys
+
+    import tasks
+    from hopnewton import DEFAULT_ASSET
+
+    env_cfg, _ = tasks.load(task)
+    if run_env:
+        env_cfg = from_jsonable(env_cfg, run_env)
+    asset = Path(env_cfg.sim.asset)
+    if not asset.is_file() and asset.name == DEFAULT_ASSET.name and DEFAULT_ASSET.is_file():
+        print(f"note: {asset} not found; using {DEFAULT_ASSET}", file=sys.stderr)
+        env_cfg = dataclasses.replace(env_cfg, sim=dataclasses.replace(env_cfg.sim, asset=DEFAULT_ASSET))
+    return env_cfg

@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopnewton import DEFAULT_ASSET, REPO_ROOT
-from hopnewton.config import from_jsonable
+from hopnewton import REPO_ROOT
+from hopnewton.config import run_env_config
 
 G = 9.81
 DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
@@ -418,22 +418,11 @@ def make_policy(source: PolicySource, env) -> Policy:
 
 def build_env_config(source: PolicySource, args: EvalArgs, num_envs: int, vx_range: tuple[float, float], z: float):
     """The task's EnvConfig (with the training run's physics from config.json) set up for evaluation."""
-    import tasks
-
-    env_cfg, _ = tasks.load(source.task)
     run_env = (source.run_config or {}).get("env")
-    if run_env:  # the physics the policy was trained with (motor, sim, limits, randomization ranges)
-        try:
-            env_cfg = from_jsonable(env_cfg, run_env)
-        except (TypeError, ValueError) as exc:
-            raise EvalError(
-                f"config.json of {source.path} does not fit task {source.task}: {_first_line(exc)}"
-            ) from None
-    asset = Path(env_cfg.sim.asset)
-    if not asset.is_file() and asset.name == DEFAULT_ASSET.name and DEFAULT_ASSET.is_file():
-        # A run trained in another checkout (e.g. on a GPU host) names that checkout's asset: use this one's.
-        print(f"note: {asset} not found; using {DEFAULT_ASSET}", file=sys.stderr)
-        env_cfg = replace(env_cfg, sim=replace(env_cfg.sim, asset=DEFAULT_ASSET))
+    try:
+        env_cfg = run_env_config(source.task, run_env)
+    except (TypeError, ValueError) as exc:
+        raise EvalError(f"config.json of {source.path} does not fit task {source.task}: {_first_line(exc)}") from None
     dt = env_cfg.sim.control_dt_s
     try:
         env_cfg = replace(

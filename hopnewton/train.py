@@ -244,16 +244,11 @@ def export_checkpoint(checkpoint: Path, out_dir: Path | None = None) -> dict[str
     config = json.loads(config_path.read_text())
     from rsl_rl.runners import OnPolicyRunner
 
-    import tasks
-    from hopnewton import DEFAULT_ASSET
-    from hopnewton.config import from_jsonable
+    from hopnewton.config import run_env_config
     from hopnewton.env import HopEnv
 
     quiet_warp()
-    env_cfg, _ = tasks.load(config["task"])
-    env_cfg = from_jsonable(env_cfg, config["env"])
-    if not Path(env_cfg.sim.asset).is_file():  # trained in another checkout
-        env_cfg.sim.asset = DEFAULT_ASSET
+    env_cfg = run_env_config(config["task"], config["env"])
     env_cfg.num_envs, env_cfg.device = 1, "cpu"
     with contextlib.redirect_stdout(io.StringIO()):
         runner = OnPolicyRunner(HopEnv(env_cfg), config["ppo"], None, device="cpu")
