@@ -47,8 +47,9 @@ class RandomizationConfig:
     enabled: bool = True
     mass_scale: tuple[float, float] = (0.9, 1.1)
     """Body mass (and inertia) scale, sampled per env at start-up."""
-    contact_dampratio: tuple[float, float] = (0.6, 1.0)
-    """MuJoCo contact damping ratio of the foot (1 = plastic impact; lower = bouncier), per env at start-up."""
+    contact_dampratio: tuple[float, float] = (0.3, 1.0)
+    """MuJoCo contact damping ratio of the foot (1 = plastic impact; lower = bouncier), per env at start-up.
+    0.3 is a nominal restitution of 0.35 (docs/EVALUATION.md), so e in [0, 0.3] lies inside the range."""
     motor_gain: tuple[float, float] = (0.95, 1.05)
     """Per-rotor throttle gain (motor-constant spread), resampled at every reset."""
 
@@ -65,13 +66,16 @@ class EnvConfig:
     """Forward-speed command range [m/s] (world x)."""
     z_tgt_range: tuple[float, float] = (0.35, 0.65)
     """Target specific energy / apex height range [m]."""
-    command_resample_s: float = 0.0
-    """Resample the commands every this many seconds mid-episode (0: only at reset)."""
+    command_resample_s: float = 5.0
+    """Resample the commands every this many seconds mid-episode (0: only at reset), so the policy learns to
+    follow a command step (the paper's Fig. 3) and not only to keep the command it started with."""
     init_z_range: tuple[float, float] = (0.25, 0.5)
     init_vz_range: tuple[float, float] = (-0.5, 0.5)
     init_vx_fraction: tuple[float, float] = (0.0, 1.0)
     """Initial forward speed as a fraction of the commanded one."""
     init_tilt_rad: float = 0.1
+    init_yaw_rad: float = 0.2
+    """Initial heading uniform in +-this [rad], so the policy learns to turn back to world +x."""
     init_rate_rad_s: float = 0.5
     max_tilt_rad: float = 1.0
     """Terminate when the body z axis is tilted more than this from vertical."""
@@ -272,6 +276,7 @@ def sample_reset_kernel(
     init_vz: wp.vec2,
     init_vx_frac: wp.vec2,
     tilt: float,
+    yaw: float,
     rate: float,
     gain_range: wp.vec2,
     randomize_gain: int,
@@ -296,7 +301,8 @@ def sample_reset_kernel(
     # Small random attitude: rotation about a random horizontal axis by up to `tilt`.
     axis_angle = uniform(state, 0.0, 2.0 * wp.pi)
     angle = uniform(state, 0.0, tilt)
-    q = wp.quat_from_axis_angle(wp.vec3(wp.cos(axis_angle), wp.sin(axis_angle), 0.0), angle)
+    q_tilt = wp.quat_from_axis_angle(wp.vec3(wp.cos(axis_angle), wp.sin(axis_angle), 0.0), angle)
+    q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), uniform(state, -yaw, yaw)) * q_tilt
     joint_q[env, 0] = 0.0
     joint_q[env, 1] = 0.0
     joint_q[env, 2] = uniform(state, init_z[0], init_z[1])
@@ -534,6 +540,7 @@ class HopEnv:
                 wp.vec2(*cfg.init_vz_range),
                 wp.vec2(*cfg.init_vx_fraction),
                 cfg.init_tilt_rad,
+                cfg.init_yaw_rad,
                 cfg.init_rate_rad_s,
                 wp.vec2(*rc.motor_gain),
                 int(rc.enabled),

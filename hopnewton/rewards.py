@@ -24,8 +24,9 @@ TERM_NAMES: tuple[str, ...] = (
     "naive",  # exp(-lambda_e |z - z_tgt|); the height-tracking ablation
     "phase",  # ReLU(u_bar v_z) [m/s]; eq. (7), (10)
     "eff",  # -sum_i (P_elec_i - P_mech_i) [W]; eq. (11)
-    "vel_track",  # exp(-(v_x - v_x_cmd)^2 / sigma_v^2)
+    "vel_track",  # exp(-((v_x - v_x_cmd)^2 + v_y^2) / sigma_v^2): the commanded planar velocity (v_x_cmd, 0)
     "lat_vel",  # -v_y^2 [m^2/s^2]
+    "heading",  # -psi^2 [rad^2], psi = yaw of the body x axis from world +x
     "yaw_rate",  # -omega_z^2 [rad^2/s^2], world z
     "upright",  # -(1 - R_zz)
     "action_rate",  # -sum_i (u_i - u_prev_i)^2
@@ -44,21 +45,27 @@ class RewardConfig:
 
     w_manifold: float = 6.0
     """Energy-manifold reward weight, the paper's w_e (Table II)."""
-    lambda_e: float = 10.0
-    """Sharpness of the manifold (and naive) kernels [1/m^2] (for naive, [1/m]), Table II."""
+    lambda_e: float = 30.0
+    """Sharpness of the manifold (and naive) kernels [1/m^2] (for naive, [1/m]). Table II has 10, at which a 5 cm
+    apex error costs 2.5 % of the manifold reward (0.15 per step, what 0.5 W of waste costs): the apex settled
+    6 cm above the target. At 30 the same error costs 7 %."""
     w_naive: float = 0.0
     """Height-tracking ablation; off by default (the hop_forward_naive task sets 6 and w_manifold = 0)."""
     w_phase: float = 5.0
     """Positive-power-flow reward weight, the paper's w_p (Table II)."""
-    w_eff: float = 0.1
-    """Wasted-power penalty weight, the paper's w_cost (Table II) [1/W]."""
-    w_vel_track: float = 3.0
-    """Forward-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
-    w_manifold: bounded like the manifold term, so it steers without outweighing energy regulation."""
-    sigma_v: float = 0.5
-    """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.5 m/s error."""
+    w_eff: float = 0.3
+    """Wasted-power penalty weight [1/W]; the paper's w_cost is 0.1 (Table II). At 0.1, hovering at z_tgt costs
+    0.71 per step against the manifold's 6 and is as good as hopping (docs/TRAINING.md)."""
+    w_vel_track: float = 6.0
+    """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight); as large as
+    w_manifold, since at 3 the efficiency penalty won and the policy saturated near 1.3 m/s (docs/TRAINING.md)."""
+    sigma_v: float = 0.35
+    """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.35 m/s error."""
     w_lat_vel: float = 1.0
     """Lateral velocity penalty [s^2/m^2]: -0.25 at 0.5 m/s sideways drift."""
+    w_heading: float = 1.0
+    """Heading penalty [1/rad^2]: -0.01 at 0.1 rad of yaw. The command is along world +x, and a yawed hopper
+    drifts sideways when it pitches forward; the quaternion in the observation shows the yaw."""
     w_yaw_rate: float = 0.2
     """Yaw-rate penalty [s^2/rad^2]: -0.8 at 2 rad/s. At 0.05, CPU training spun the hopper at ~1.2 rad/s (an
     episode-mean omega_z^2 of 1.44 cost 0.07 per step, nothing against the manifold's 6)."""
@@ -76,12 +83,12 @@ class RewardConfig:
     intent is energy injection "strictly during stance"; ungated, PPO farms ReLU(u_bar v_z) by climbing under full
     thrust with no ground contact (docs/TRAINING.md, measured). False gives the paper's exact formula."""
     phase_below_manifold_only: bool = True
-    manifold_spring_energy: bool = False
-    """Add the leg spring's stored energy to the specific energy, E = z + v_z^2/(2 g) + k q^2/(2 m g) (the SLIP
-    model's full mechanical energy over m g), so E stays on the manifold through a lossless stance instead of
-    dipping by the compression energy. Off by default: the paper's eq. (5) has no spring term."""
     """Pay the phase term only while the specific energy is below the target (E < z_tgt): injected work is rewarded
     only where it moves the state toward the manifold, so it can never pay to overshoot it."""
+    manifold_spring_energy: bool = True
+    """Add the leg spring's stored energy to the specific energy, E = z + v_z^2/(2 g) + k q^2/(2 m g) (the SLIP
+    model's full mechanical energy over m g), so E stays on the manifold through a lossless stance instead of
+    dipping by the compression energy. The paper's eq. (5) has no spring term (False)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -91,6 +98,21 @@ class RewardConfig:
         for name in ("lambda_e", "sigma_v"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"RewardConfig.{name} must be positive, got {getattr(self, name)!r}")
+
+    @classmethod
+    def paper(cls) -> RewardConfig:
+        """The paper's reward as written: Table II weights (w_cost = 0.1), eq. (5) without the spring energy, the
+        phase term of eq. (10) ungated, and the 1-D velocity kernel's weight and width of the first version."""
+        return cls(
+            lambda_e=10.0,
+            w_eff=0.1,
+            w_vel_track=3.0,
+            sigma_v=0.5,
+            w_heading=0.0,
+            phase_stance_only=False,
+            phase_below_manifold_only=False,
+            manifold_spring_energy=False,
+        )
 
     def weights(self) -> dict[str, float]:
         """{term name: weight} in ``TERM_NAMES`` order."""
@@ -191,10 +213,18 @@ def phase_gate(
 
 
 @wp.func
-def vel_track_term(v_x: wp.float32, v_x_cmd: wp.float32, sigma_v: wp.float32) -> wp.float32:
-    """exp(-(v_x - v_x_cmd)^2 / sigma_v^2) in (0, 1]."""
+def vel_track_term(v_x: wp.float32, v_y: wp.float32, v_x_cmd: wp.float32, sigma_v: wp.float32) -> wp.float32:
+    """exp(-((v_x - v_x_cmd)^2 + v_y^2) / sigma_v^2) in (0, 1]: tracking of the planar velocity (v_x_cmd, 0)."""
     err = v_x - v_x_cmd
-    return wp.exp(-err * err / (sigma_v * sigma_v))
+    return wp.exp(-(err * err + v_y * v_y) / (sigma_v * sigma_v))
+
+
+@wp.func
+def heading_term(q: wp.quat) -> wp.float32:
+    """-psi^2 [rad^2], psi = atan2 of the body x axis projected on the ground plane (0 along world +x)."""
+    fwd = wp.quat_rotate(q, wp.vec3(1.0, 0.0, 0.0))
+    psi = wp.atan2(fwd[1], fwd[0])
+    return -psi * psi
 
 
 @wp.func
@@ -260,8 +290,9 @@ def reward_terms_kernel(
             weights.phase_below_manifold_only,
         ),
         -p_waste,
-        vel_track_term(v[0], v_x_cmd[env], weights.sigma_v),
+        vel_track_term(v[0], v[1], v_x_cmd[env], weights.sigma_v),
         -v[1] * v[1],
+        heading_term(quat_w[env]),
         -w_z * w_z,
         upright_term(r_zz),
         -du2,
@@ -358,8 +389,9 @@ def reward_terms_np(
     """
     f64 = [np.asarray(a, dtype=np.float64) for a in (pos_w, quat_w, lin_vel_w, ang_vel_w)]
     pos_w, quat_w, lin_vel_w, ang_vel_w = f64
-    qx, qy = quat_w[:, 0], quat_w[:, 1]
+    qx, qy, qz, qw = quat_w[:, 0], quat_w[:, 1], quat_w[:, 2], quat_w[:, 3]
     r_zz = 1.0 - 2.0 * (qx**2 + qy**2)  # R[2, 2] of a unit quaternion
+    psi = np.arctan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy**2 + qz**2))  # atan2(R[1, 0], R[0, 0])
     z, v_x, v_y, v_z = pos_w[:, 2], lin_vel_w[:, 0], lin_vel_w[:, 1], lin_vel_w[:, 2]
     z_tgt = np.asarray(z_tgt, dtype=np.float64)
 
@@ -373,8 +405,9 @@ def reward_terms_np(
         "naive": np.exp(-cfg.lambda_e * np.abs(z - z_tgt)),
         "phase": np.maximum(u_bar * v_z, 0.0) * phase_gate_np(contact, energy, z_tgt, cfg),
         "eff": -p_waste,
-        "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2) / cfg.sigma_v**2),
+        "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2 + v_y**2) / cfg.sigma_v**2),
         "lat_vel": -(v_y**2),
+        "heading": -(psi**2),
         "yaw_rate": -(ang_vel_w[:, 2] ** 2),
         "upright": -(1.0 - r_zz),
         "action_rate": -np.sum(du**2, axis=1),

@@ -15,15 +15,15 @@ import contextlib
 import io
 import json
 import os
+import platform
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT, quiet_warp
 from hopnewton.config import OverrideError, apply_override, to_jsonable
-
-CPU_NUM_ENVS = 64
-CUDA_NUM_ENVS = 4096
 
 
 class TrainError(RuntimeError):
@@ -35,7 +35,7 @@ class TrainArgs:
     task: str
     num_envs: int | None
     device: str | None
-    max_iterations: int
+    max_iterations: int | None
     seed: int
     run_name: str
     resume: str | None
@@ -44,6 +44,8 @@ class TrainArgs:
     overrides: list[str]
     time_limit_s: float | None = None
     ppo_preset: str = "task"
+    reward_preset: str = "task"
+    argv: tuple[str, ...] = ()
 
 
 class _TimeUp(Exception):
@@ -57,9 +59,9 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         "ppo.algorithm.learning_rate=3e-4 (see config.json of a run for every key).",
     )
     p.add_argument("--task", default="hop_forward", help="task name (see tasks/__init__.py)")
-    p.add_argument("--num-envs", type=int, default=None, help=f"default {CUDA_NUM_ENVS} on CUDA, {CPU_NUM_ENVS} on CPU")
+    p.add_argument("--num-envs", type=int, default=None, help="default: the task's budget (4096 on CUDA, 64 on CPU)")
     p.add_argument("--device", default=None, help="cpu or cuda:K (default: CUDA when available)")
-    p.add_argument("--max-iterations", type=int, default=300, help="PPO iterations")
+    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations (default: the task's budget)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--run-name", default="run")
     p.add_argument("--resume", default=None, help="checkpoint (model_*.pt) to continue from")
@@ -73,6 +75,13 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         choices=("task", "paper"),
         default="task",
         help="task: the task's PPO config (GPU-scale default); paper: Table II mapped onto rsl-rl (tasks/ppo.py)",
+    )
+    p.add_argument(
+        "--reward-preset",
+        choices=("task", "paper"),
+        default="task",
+        help="task: the task's reward (the recipe); paper: the paper's reward as written (RewardConfig.paper), "
+        "with the task's ablation applied on top",
     )
     p.add_argument("overrides", nargs="*", metavar="key=value")
     a = p.parse_intermixed_args(argv)
@@ -89,6 +98,8 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         a.overrides,
         a.time_limit_s,
         a.ppo_preset,
+        a.reward_preset,
+        tuple(argv if argv is not None else sys.argv[1:]),
     )
 
 
@@ -105,8 +116,11 @@ def build_configs(args: TrainArgs):
 
     try:
         env_cfg, ppo_cfg = tasks.load(args.task)
+        budget = tasks.budget(args.task)
     except tasks.UnknownTaskError as exc:
         raise TrainError(str(exc)) from None
+    if args.reward_preset == "paper":
+        env_cfg.reward = paper_reward(args.task)
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     rank = int(os.environ.get("RANK", "0"))
     device = args.device or default_device()
@@ -114,9 +128,9 @@ def build_configs(args: TrainArgs):
         device = f"cuda:{local_rank}"
     if args.num_envs is not None and args.num_envs <= 0:
         raise TrainError(f"--num-envs must be positive, got {args.num_envs}")
-    if args.max_iterations <= 0:
+    if args.max_iterations is not None and args.max_iterations <= 0:
         raise TrainError(f"--max-iterations must be positive, got {args.max_iterations}")
-    env_cfg.num_envs = args.num_envs or (CPU_NUM_ENVS if device == "cpu" else CUDA_NUM_ENVS)
+    env_cfg.num_envs = args.num_envs or (budget.cpu_num_envs if device == "cpu" else budget.cuda_num_envs)
     if args.ppo_preset == "paper":
         from tasks.ppo import paper_ppo
 
@@ -133,6 +147,26 @@ def build_configs(args: TrainArgs):
         except OverrideError as exc:
             raise TrainError(str(exc)) from None
     return root["env"], root["ppo"]
+
+
+def max_iterations(args: TrainArgs) -> int:
+    """--max-iterations, else the task's budget."""
+    import tasks
+
+    return args.max_iterations if args.max_iterations is not None else tasks.budget(args.task).max_iterations
+
+
+def paper_reward(task: str):
+    """The paper's reward (``RewardConfig.paper``) with the task's ablation (the weights it zeroes or swaps) applied."""
+    import dataclasses
+
+    import tasks
+    from hopnewton.rewards import RewardConfig
+
+    base, ablated = tasks.load("hop_forward")[0].reward, tasks.load(task)[0].reward
+    changed = {f.name: getattr(ablated, f.name) for f in dataclasses.fields(ablated) if f.name.startswith("w_")}
+    changed = {k: v for k, v in changed.items() if v != getattr(base, k)}
+    return dataclasses.replace(RewardConfig.paper(), **changed)
 
 
 def check_checkpoint(path: str) -> dict:
@@ -163,6 +197,7 @@ class ProgressPrinter:
         self.samples = num_envs * steps_per_env
         self.t0 = time.time()
         self.done = 0
+        self.history: list[dict] = []
         self._log = runner.logger.log
         runner.logger.log = self
 
@@ -176,9 +211,15 @@ class ProgressPrinter:
     def __call__(self, *, it, collect_time, learn_time, **kw):
         import statistics
 
-        power, vx_err, apex, contact = (
+        power, vx_err, apex, contact, fell = (
             self._extra(k)
-            for k in ("Metrics/power_w", "Metrics/vx_error", "Metrics/apex_error", "Metrics/contact_fraction")
+            for k in (
+                "Metrics/power_w",
+                "Metrics/vx_error",
+                "Metrics/apex_error",
+                "Metrics/contact_fraction",
+                "Metrics/fell",
+            )
         )
         rew = self.runner.logger.rewbuffer
         with contextlib.redirect_stdout(io.StringIO()):
@@ -186,6 +227,20 @@ class ProgressPrinter:
         self.done += 1
         elapsed = time.time() - self.t0
         eta = elapsed / self.done * (self.total - self.done)
+        mean_reward = statistics.mean(rew) if len(rew) else None
+        self.history.append(
+            {
+                "iteration": it + 1,
+                "wall_s": round(elapsed, 3),
+                "env_steps": self.done * self.samples,
+                "mean_reward": mean_reward,
+                "power_w": power,
+                "vx_error": vx_err,
+                "apex_error": apex,
+                "contact_fraction": contact,
+                "fell": fell,
+            }
+        )
 
         def fmt(v, f):
             return "-" if v is None else format(v, f)
@@ -193,7 +248,7 @@ class ProgressPrinter:
         print(
             f"it {it + 1:>5}/{self.total} | {self.samples / (collect_time + learn_time):>8.0f} steps/s "
             f"(learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
-            f"{fmt(statistics.mean(rew) if len(rew) else None, '8.2f')} | power {fmt(power, '.2f')} W | "
+            f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | "
             f"vx err {fmt(vx_err, '.2f')} m/s | apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | "
             f"ETA {eta / 60:.1f} min",
             flush=True,
@@ -201,6 +256,17 @@ class ProgressPrinter:
         if self.time_limit_s is not None and elapsed > self.time_limit_s and self.done < self.total:
             print(f"[hopnewton] time limit {self.time_limit_s:.0f} s reached after {self.done} iterations", flush=True)
             raise _TimeUp
+
+    def write_csv(self, path: Path) -> None:
+        """The per-iteration history (wall-clock, env-steps, episode metrics) as CSV."""
+        import csv
+
+        if not self.history:
+            return
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
+            writer.writeheader()
+            writer.writerows(self.history)
 
 
 def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
@@ -256,8 +322,61 @@ def export_checkpoint(checkpoint: Path, out_dir: Path | None = None) -> dict[str
     return export_policy(runner, out_dir or checkpoint.parent / f"exported_{checkpoint.stem}", config["task"], env_cfg)
 
 
+def git_commit() -> str:
+    """HEAD of the checkout (with ``-dirty`` when it has uncommitted changes), else $HOPNEWTON_COMMIT, else unknown.
+    A GPU host gets a copy of the working tree without .git: the caller passes the commit in the variable."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        return head + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return os.environ.get("HOPNEWTON_COMMIT", "unknown")
+
+
+def device_name(device: str) -> str:
+    import torch
+
+    if device.startswith("cuda"):
+        return torch.cuda.get_device_name(torch.device(device))
+    return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+
+
+def run_record(args: TrainArgs, env_cfg, ppo_cfg, printer: ProgressPrinter, iterations: int, wall_s: float) -> dict:
+    """What made a run: the command, seed, commit, device, wall-clock, env-steps and library versions."""
+    import importlib.metadata as md
+
+    versions = {}
+    for pkg in ("warp-lang", "newton", "mujoco-warp", "torch", "rsl-rl-lib"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "command": " ".join(["python", "scripts/train.py", *args.argv]),
+        "task": args.task,
+        "seed": ppo_cfg["seed"],
+        "commit": git_commit(),
+        "device": env_cfg.device,
+        "device_name": device_name(env_cfg.device),
+        "num_envs": env_cfg.num_envs,
+        "iterations": iterations,
+        "env_steps": iterations * env_cfg.num_envs * ppo_cfg["num_steps_per_env"],
+        "wall_clock_s": round(wall_s, 1),
+        "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "versions": versions,
+    }
+
+
 def train(args: TrainArgs) -> Path | None:
     env_cfg, ppo_cfg = build_configs(args)
+    iterations = max_iterations(args)
     if args.resume:
         check_checkpoint(args.resume)
     from hopnewton.model import read_asset
@@ -270,6 +389,7 @@ def train(args: TrainArgs) -> Path | None:
 
     from hopnewton.env import HopEnv
 
+    t_start = time.time()
     torch.manual_seed(ppo_cfg["seed"])
     rank = int(os.environ.get("RANK", "0"))
     log_dir = None
@@ -277,7 +397,7 @@ def train(args: TrainArgs) -> Path | None:
         stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
         log_dir = args.log_root / args.task / f"{stamp}_{args.run_name}"
         log_dir.mkdir(parents=True, exist_ok=False)
-        config = {"task": args.task, "max_iterations": args.max_iterations, "resume": args.resume}
+        config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
         config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
         (log_dir / "config.json").write_text(json.dumps(config, indent=2))
     env = HopEnv(env_cfg)
@@ -286,17 +406,22 @@ def train(args: TrainArgs) -> Path | None:
         runner.load(args.resume, map_location=env_cfg.device)
     if log_dir:
         print(
-            f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | logs {log_dir}", flush=True
+            f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | {iterations} iterations "
+            f"| logs {log_dir}",
+            flush=True,
         )
-    ProgressPrinter(runner, args.max_iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"], args.time_limit_s)
+    printer = ProgressPrinter(runner, iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"], args.time_limit_s)
     try:
-        runner.learn(num_learning_iterations=args.max_iterations)
+        runner.learn(num_learning_iterations=iterations)
     except _TimeUp:
         if log_dir:
             runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
             runner.logger.stop_logging_writer()
     if log_dir:
         paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
+        printer.write_csv(log_dir / "progress.csv")
+        record = run_record(args, env_cfg, ppo_cfg, printer, printer.done, time.time() - t_start)
+        (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
     return log_dir
 

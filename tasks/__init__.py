@@ -1,11 +1,25 @@
-"""Task registry: one small module per task, each with ``env_config()`` and ``ppo_config()``.
+"""Task registry: one small module per task, each with ``env_config()``, ``ppo_config()`` and ``budget()``.
 
-``load(name)`` returns ``(EnvConfig, ppo dict)``; ``TASKS`` lists the names.
+``load(name)`` returns ``(EnvConfig, ppo dict)``, ``budget(name)`` the task's training budget; ``TASKS`` lists
+the names. A task's three functions together are its recipe: ``python scripts/train.py --task NAME`` on one GPU
+with no other option trains the policy committed under ``models/NAME/``.
 """
 
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TrainBudget:
+    """How long a task trains by default, and on how many envs."""
+
+    max_iterations: int
+    """PPO iterations (each ``num_envs x num_steps_per_env`` env-steps)."""
+    cuda_num_envs: int = 4096
+    cpu_num_envs: int = 64
+
 
 TASKS: tuple[str, ...] = (
     "hop_forward",
@@ -23,7 +37,16 @@ class UnknownTaskError(KeyError):
 
 def load(name: str):
     """(env config, PPO config) of task ``name``."""
+    module = _module(name)
+    return module.env_config(), module.ppo_config()
+
+
+def budget(name: str) -> TrainBudget:
+    """The default training budget of task ``name``."""
+    return _module(name).budget()
+
+
+def _module(name: str):
     if name not in TASKS:
         raise UnknownTaskError(f"unknown task '{name}'; available tasks: {', '.join(TASKS)}")
-    module = importlib.import_module(f"tasks.{name}")
-    return module.env_config(), module.ppo_config()
+    return importlib.import_module(f"tasks.{name}")

@@ -1,7 +1,7 @@
 """hop_forward: the paper's full reward; v_x_cmd in [0, 2] m/s, z_tgt in [0.35, 0.65] m."""
 
 from hopnewton.env import EnvConfig
-from tasks.ppo import default_ppo
+from tasks.ppo import default_budget, default_ppo
 
 
 def env_config() -> EnvConfig:
@@ -10,3 +10,7 @@ def env_config() -> EnvConfig:
 
 def ppo_config() -> dict:
     return default_ppo()
+
+
+def budget():
+    return default_budget()

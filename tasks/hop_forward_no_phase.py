@@ -1,7 +1,7 @@
 """hop_forward_no_phase: the ablation without the phase-consistency reward (w_p = 0)."""
 
 from tasks import hop_forward
-from tasks.ppo import default_ppo
+from tasks.ppo import default_budget, default_ppo
 
 
 def env_config():
@@ -12,3 +12,7 @@ def env_config():
 
 def ppo_config() -> dict:
     return default_ppo()
+
+
+def budget():
+    return default_budget()

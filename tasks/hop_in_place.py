@@ -1,7 +1,7 @@
 """hop_in_place: the full reward with v_x_cmd = 0."""
 
 from hopnewton.env import EnvConfig
-from tasks.ppo import default_ppo
+from tasks.ppo import default_budget, default_ppo
 
 
 def env_config() -> EnvConfig:
@@ -10,3 +10,7 @@ def env_config() -> EnvConfig:
 
 def ppo_config() -> dict:
     return default_ppo()
+
+
+def budget():
+    return default_budget()

@@ -14,6 +14,13 @@ def _models(init_std: float) -> dict:
     return {"actor": actor, "critic": dict(mlp)}
 
 
+def default_budget():
+    """Every task's budget: 400 iterations of 4096 envs x 24 steps = 39M env-steps on one GPU (docs/TRAINING.md)."""
+    from tasks import TrainBudget
+
+    return TrainBudget(max_iterations=400)
+
+
 def default_ppo() -> dict:
     """Many envs, short rollouts, adaptive learning rate (the Isaac Lab / legged_gym recipe)."""
     return {

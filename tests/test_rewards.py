@@ -118,9 +118,11 @@ def test_term_names_and_weights_are_one_list():
     assert weight_fields == {f"w_{name}" for name in TERM_NAMES}  # no weight without a term and vice versa
 
 
-def test_defaults_are_table_ii():
+def test_defaults_keep_table_ii_where_the_recipe_does_not_deviate():
+    """w_e and w_p are Table II's; lambda_e and w_cost are the recipe's documented deviations (docs/TRAINING.md)."""
     cfg = RewardConfig()
-    assert (cfg.w_manifold, cfg.lambda_e, cfg.w_phase, cfg.w_eff) == (6.0, 10.0, 5.0, 0.1)
+    assert (cfg.w_manifold, cfg.w_phase) == (6.0, 5.0)
+    assert (cfg.lambda_e, cfg.w_eff) == (30.0, 0.3) and cfg.manifold_spring_energy
     assert cfg.w_naive == 0.0
 
 
@@ -152,11 +154,13 @@ def test_kernel_matches_reference_on_random_inputs(seed):
     weights = np.array(list(cfg.weights().values()))
     scale = np.abs(terms.astype(np.float64)) @ weights
     assert np.all(np.abs(reward - terms.astype(np.float64) @ weights) <= RTOL32 * scale + ATOL32)
-    # bounded terms stay in their ranges
+    # bounded terms stay in their ranges: exp(-x) in (0, 1], which float32 rounds to 0 for x > ~103 (a 3.5 m/s
+    # velocity error at sigma_v = 0.35 m/s)
     for name in ("manifold", "naive", "vel_track"):
-        assert np.all((terms[:, COL[name]] > 0.0) & (terms[:, COL[name]] <= 1.0)), name
+        assert np.all((terms[:, COL[name]] >= 0.0) & (terms[:, COL[name]] <= 1.0)), name
     assert np.all(terms[:, COL["phase"]] >= 0.0)
-    for name in ("eff", "lat_vel", "yaw_rate", "upright", "action_rate", "termination"):
+    assert np.all(terms[:, COL["heading"]] >= -(math.pi**2) - 1e-5)
+    for name in ("eff", "lat_vel", "heading", "yaw_rate", "upright", "action_rate", "termination"):
         assert np.all(terms[:, COL[name]] <= 0.0), name
 
 
@@ -172,7 +176,7 @@ def test_manifold_rewards_the_energy_level_not_the_height():
     terms, _, terms_ref, _ = run_both(inputs)
     np.testing.assert_allclose(terms_ref[:, COL["manifold"]], [1.0, 1.0, 1.0], **HAND_TOL)
     np.testing.assert_allclose(
-        terms_ref[:, COL["naive"]], [math.exp(-10.0 * 0.2), math.exp(-10.0 * 0.2), 1.0], **HAND_TOL
+        terms_ref[:, COL["naive"]], np.exp(-RewardConfig().lambda_e * np.array([0.2, 0.2, 0.0])), **HAND_TOL
     )
     assert terms[0, COL["manifold"]] == pytest.approx(1.0, abs=1e-5)
 
@@ -224,7 +228,7 @@ def test_phase_gate(stance_only, below_only, expected):
 
 
 def test_penalties_on_simple_states():
-    cfg = RewardConfig()
+    cfg = RewardConfig(sigma_v=0.5)
     inputs = upright_inputs(
         4,
         quat_w=np.array(
@@ -241,7 +245,9 @@ def test_penalties_on_simple_states():
     )
     terms, reward, terms_ref, reward_ref = run_both(inputs, cfg)
     t = terms_ref
-    np.testing.assert_allclose(t[:, COL["vel_track"]], [1.0, 1.0, 1.0, math.exp(-1.0)], **HAND_TOL)
+    # planar tracking of (v_x_cmd, 0): env 0 is 0.5 m/s off sideways, env 3 0.5 m/s slow
+    np.testing.assert_allclose(t[:, COL["vel_track"]], [math.exp(-1.0), 1.0, 1.0, math.exp(-1.0)], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["heading"]], 0.0, atol=1e-12)  # rolls about x keep the heading
     np.testing.assert_allclose(t[:, COL["lat_vel"]], [-0.25, 0.0, 0.0, 0.0], **HAND_TOL)
     np.testing.assert_allclose(t[:, COL["yaw_rate"]], [-4.0, 0.0, 0.0, 0.0], **HAND_TOL)
     np.testing.assert_allclose(t[:, COL["upright"]], [0.0, -1.0, -2.0, 0.0], **HAND_TOL)
@@ -262,8 +268,9 @@ def test_naive_ablation_weights():
     v = math.sqrt(2.0 * G * 0.2)
     inputs = upright_inputs(2, pos_w=np.array([[0, 0, 0.2], [0, 0, 0.4]]), lin_vel_w=np.array([[0, 0, -v], [0, 0, 0]]))
     _, reward, _, reward_ref = run_both(inputs, cfg)
-    # upright, no thrust, v_x = v_x_cmd = 0: only naive (weight 6) and vel_track (= 1, weight 3) contribute
-    np.testing.assert_allclose(reward_ref, [6.0 * math.exp(-2.0) + 3.0, 6.0 + 3.0], **HAND_TOL)
+    # upright, no thrust, v_x = v_x_cmd = 0: only naive (weight 6) and vel_track (= 1) contribute
+    naive = np.exp(-cfg.lambda_e * np.array([0.2, 0.0]))
+    np.testing.assert_allclose(reward_ref, 6.0 * naive + cfg.w_vel_track, **HAND_TOL)
 
 
 def test_manifold_with_spring_energy():
@@ -274,7 +281,26 @@ def test_manifold_with_spring_energy():
     for spring, energy in ((True, [0.1 + e_spring, 0.1]), (False, [0.1, 0.1])):
         cfg = RewardConfig(manifold_spring_energy=spring)
         _, _, terms_ref, _ = run_both(inputs, cfg)
-        expected = np.exp(-10.0 * (np.array(energy) - 0.4) ** 2)
+        expected = np.exp(-cfg.lambda_e * (np.array(energy) - 0.4) ** 2)
         np.testing.assert_allclose(terms_ref[:, COL["manifold"]], expected, **HAND_TOL)
     # random inputs with the spring term on: kernel matches the reference
     run_both(random_inputs(np.random.default_rng(5), 64), RewardConfig(manifold_spring_energy=True))
+
+
+def test_heading_is_the_yaw_of_the_body_x_axis():
+    """-psi^2 for yaws of 0.3 and -2.0 rad, with and without a pitch on top (pitch does not change the heading)."""
+    yaws = np.array([0.3, -2.0, 0.3, -2.0])
+    pitch = np.array([0.0, 0.0, 0.4, 0.4])
+    # q = q_yaw(psi) * q_pitch(theta), x y z w
+    cy, sy, cp, sp = np.cos(yaws / 2), np.sin(yaws / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    quat = np.stack([-sy * sp, cy * sp, sy * cp, cy * cp], axis=1)
+    _, _, terms_ref, _ = run_both(upright_inputs(4, quat_w=quat))
+    np.testing.assert_allclose(terms_ref[:, COL["heading"]], -(yaws**2), **HAND_TOL)
+
+
+def test_paper_preset_is_the_paper_reward():
+    """RewardConfig.paper(): Table II weights, eq. (5) without the spring, eq. (10) ungated."""
+    paper = RewardConfig.paper()
+    assert (paper.w_manifold, paper.lambda_e, paper.w_phase, paper.w_eff) == (6.0, 10.0, 5.0, 0.1)
+    assert not (paper.manifold_spring_energy or paper.phase_stance_only or paper.phase_below_manifold_only)
+    run_both(random_inputs(np.random.default_rng(11), 64), paper)

@@ -1,0 +1,482 @@
+"""RESULTS.md from one ``scripts/reproduce.py`` run: tables beside the paper's numbers, figures, the staged models.
+
+Reads what the workers left in ``OUT/tasks/<task>/`` (status.json, the run's record.json and progress.csv, the
+evaluations' metrics.json) and writes ``OUT/RESULTS.md``, ``OUT/figures/results/*.png`` and
+``OUT/models/<task>/`` (final checkpoint, config.json, record.json, progress.csv, exported policy).
+``update_repo`` copies those three into the checkout. Every number in RESULTS.md is read from those files,
+and every table names the command that made it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+from hopnewton import REPO_ROOT
+
+PAPER = {
+    "power_w": 3.32,
+    "naive_power_w": 18.59,
+    "no_eff_power_w": 12.7,
+    "naive_reduction": 82,
+    "no_eff_reduction": 73,
+    "vx_max": 2.0,
+    "apex_range": (0.35, 0.65),
+}
+TARGETS = {"vx_tol": 0.1, "vx_tol_2": 0.15, "apex_tol": 0.05, "settle_s": 2.0, "drift_per_5m": 0.1, "train_s": 300}
+HEADLINE_FIGURES = ("kinematics.png", "power.png", "vertical_phase.png", "efficiency_map.png", "pitch_phase.png")
+CURVES = (
+    ("power_w", "electrical power [W]"),
+    ("vx_error", "|v_x - v_x,cmd| [m/s]"),
+    ("apex_error", "apex error [m]"),
+    ("fell", "episodes ending in a fall"),
+)
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _mean(metrics: dict | None, key: str):
+    if metrics is None or key not in metrics:
+        return None
+    value = metrics[key]
+    return value.get("mean") if isinstance(value, dict) else value
+
+
+def _fmt(x, digits: int = 2, unit: str = "") -> str:
+    return "-" if x is None else f"{x:.{digits}f}{unit}"
+
+
+def _ci(metrics: dict | None, key: str, digits: int = 2) -> str:
+    if metrics is None or key not in metrics or metrics[key]["mean"] is None:
+        return "-"
+    s = metrics[key]
+    lo, hi = s["ci95"]
+    return f"{s['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]" if s["n"] > 1 else f"{s['mean']:.{digits}f}"
+
+
+def _falls(metrics: dict | None) -> int | None:
+    return None if metrics is None else int(sum(metrics["falls"]["per_env"]))
+
+
+def _ok(flag: bool | None) -> str:
+    return "-" if flag is None else ("met" if flag else "**not met**")
+
+
+class Run:
+    """One task's worker output."""
+
+    def __init__(self, out: Path, task: str):
+        self.task = task
+        self.dir = out / "tasks" / task
+        self.status = _load(self.dir / "status.json") or {}
+        self.run_dir = Path(self.status["run_dir"]) if self.status.get("run_dir") else None
+        self.record = _load(self.run_dir / "record.json") if self.run_dir else None
+        self.config = _load(self.run_dir / "config.json") if self.run_dir else None
+
+    def eval(self, name: str) -> dict | None:
+        return _load(self.dir / "eval" / name / "metrics.json")
+
+    def eval_dir(self, name: str) -> Path:
+        return self.dir / "eval" / name
+
+    def checkpoint(self) -> Path | None:
+        from hopnewton.reproduce import final_checkpoint
+
+        return final_checkpoint(self.run_dir) if self.run_dir else None
+
+    def model_path(self) -> str:
+        ckpt = self.checkpoint()
+        return f"models/{self.task}/{ckpt.name}" if ckpt else f"models/{self.task}/-"
+
+    def progress(self) -> list[dict]:
+        path = self.run_dir / "progress.csv" if self.run_dir else None
+        if not path or not path.is_file():
+            return []
+        with path.open() as f:
+            return [{k: float(v) if v not in ("", "None") else None for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+# ---------------------------------------------------------------------------------------------- staging
+
+
+def stage_models(out: Path, runs: dict[str, Run]) -> None:
+    """``OUT/models/<task>/``: the final checkpoint and what made it, as committed under models/."""
+    for task, run in runs.items():
+        if run.run_dir is None:
+            continue
+        dest = out / "models" / task
+        if dest.exists():
+            shutil.rmtree(dest)
+        dest.mkdir(parents=True)
+        shutil.copy2(run.checkpoint(), dest)
+        for name in ("config.json", "record.json", "progress.csv"):
+            if (run.run_dir / name).is_file():
+                shutil.copy2(run.run_dir / name, dest)
+        shutil.copytree(run.run_dir / "exported", dest / "exported")
+
+
+def update_repo(out: Path, tasks: tuple[str, ...], repo: Path = REPO_ROOT) -> None:
+    """Copy OUT's RESULTS.md, figures and staged models into the checkout (replacing those of ``tasks``)."""
+    shutil.copy2(out / "RESULTS.md", repo / "docs" / "RESULTS.md")
+    figures = repo / "docs" / "figures" / "results"
+    if figures.exists():
+        shutil.rmtree(figures)
+    shutil.copytree(out / "figures" / "results", figures)
+    for task in tasks:
+        dest = repo / "models" / task
+        if dest.exists():
+            shutil.rmtree(dest)
+        shutil.copytree(out / "models" / task, dest)
+
+
+# ---------------------------------------------------------------------------------------------- figures
+
+
+def fig_wallclock(runs: dict[str, Run], path: Path) -> None:
+    """The target metrics of the training episodes against wall-clock, one line per task."""
+    from hopnewton.evaluate import _plt
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(CURVES), figsize=(4.2 * len(CURVES), 3.4))
+    for task, run in runs.items():
+        rows = run.progress()
+        if not rows:
+            continue
+        t = [r["wall_s"] / 60 for r in rows]
+        for ax, (key, _) in zip(axes, CURVES, strict=True):
+            ax.plot(t, [r[key] for r in rows], lw=1.2, label=task)
+    for ax, (_, title) in zip(axes, CURVES, strict=True):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("training wall-clock [min]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Training episodes (the env's per-episode metrics), all tasks side by side on one device", fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _copy_figure(src: Path, dest_dir: Path, name: str) -> str | None:
+    if not src.is_file():
+        return None
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(src, dest_dir / name)
+    return name
+
+
+# ---------------------------------------------------------------------------------------------- tables
+
+
+def _eval_cmd(run: Run, name: str) -> str:
+    from hopnewton.reproduce import FULL, evaluations
+
+    args = evaluations(run.task, FULL, Path(run.model_path()))[name]
+    args = [a for a in args if a != "--no-progress"]
+    return "python scripts/evaluate.py " + " ".join(args)
+
+
+def training_table(runs: dict[str, Run]) -> list[str]:
+    lines = [
+        "| task | command | device | envs | iterations | env-steps | wall-clock [s] | seed | commit |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task, run in runs.items():
+        r = run.record
+        if r is None:
+            lines.append(f"| {task} | (no record) | | | | | | | |")
+            continue
+        lines.append(
+            f"| {task} | `python scripts/train.py --task {task}` | {r['device_name']} | {r['num_envs']} | "
+            f"{r['iterations']} | {r['env_steps'] / 1e6:.1f}M | {r['wall_clock_s']:.0f} | {r['seed']} | "
+            f"`{r['commit'][:12]}` |"
+        )
+    return lines
+
+
+def headline_table(m: dict | None) -> list[str]:
+    p_flight, p_stance = _mean(m, "mean_power_flight_w"), _mean(m, "mean_power_stance_w")
+    return [
+        "| | paper (MuJoCo + SB3) | hopnewton, mean [95 % CI over envs] |",
+        "|---|---|---|",
+        f"| mean electrical power [W] | {PAPER['power_w']} | **{_ci(m, 'mean_power_w')}** |",
+        f"| power in flight / in stance [W] | pulsed into stance (Fig. 5) | {_fmt(p_flight)} / {_fmt(p_stance)} |",
+        f"| forward velocity [m/s] (cmd 1.5) | converges to 1.5 (Fig. 3) | {_ci(m, 'vx_mean')} |",
+        f"| apex height [m] (target 0.4) | ~0.05 below the target | {_ci(m, 'apex_height_mean', 3)} |",
+        f"| apex error [m] | ~0.05 | {_ci(m, 'apex_height_error', 3)} |",
+        f"| hop frequency [Hz] / stance fraction | - | {_ci(m, 'hop_frequency_hz')} / {_fmt(_mean(m, 'stance_fraction'))} |",
+        f"| lateral drift per 5 m [m] / heading change [rad] | - | {_ci(m, 'drift_per_5m', 3)} / "
+        f"{_ci(m, 'heading_change_rad', 3)} |",
+        f"| cost of transport | - | {_ci(m, 'cost_of_transport')} |",
+        f"| falls (envs x s) | - | {_falls(m)} ({m['settings']['num_envs']} x {m['settings']['duration_s']:g})"
+        if m
+        else "| falls | - | - |",
+    ]
+
+
+def grid_cells(m: dict | None) -> list[dict]:
+    return (m or {}).get("grid_summary", {}).get("cells", [])
+
+
+def grid_table(m: dict | None) -> list[str]:
+    lines = [
+        "| v_x,cmd [m/s] | z_tgt [m] | power [W] | v_x [m/s] | |v_x - cmd| [m/s] | apex error [m] | hops [Hz] | "
+        "falls | drift per 5 m [m] | all targets |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in grid_cells(m):
+        lines.append(
+            f"| {c['vx_cmd']:g} | {c['z_tgt']:g} | {_fmt(c.get('mean_power_w'))} | {_fmt(c.get('vx_mean'))} | "
+            f"{_fmt(c.get('vx_abs_error'), 3)} | {_fmt(c.get('apex_height_error'), 3)} | "
+            f"{_fmt(c.get('hop_frequency_hz'))} | {c.get('falls')} | {_fmt(c.get('drift_per_5m'), 3)} | "
+            f"{'yes' if c.get('ok') else 'no'} |"
+        )
+    return lines
+
+
+def robustness_table(run: Run) -> list[str]:
+    lines = [
+        "| change | command | power [W] | v_x [m/s] | apex error [m] | hops [Hz] | falls |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    from hopnewton.reproduce import ROBUSTNESS
+
+    for name in ("headline", *ROBUSTNESS):
+        m = run.eval(name)
+        extra = " ".join(ROBUSTNESS.get(name, [])) or "none"
+        lines.append(
+            f"| {extra} | `{_eval_cmd(run, name).replace('python scripts/evaluate.py ', '')}` | "
+            f"{_ci(m, 'mean_power_w')} | {_ci(m, 'vx_mean')} | {_ci(m, 'apex_height_error', 3)} | "
+            f"{_ci(m, 'hop_frequency_hz')} | {_falls(m)} |"
+        )
+    return lines
+
+
+def sweep_table(m: dict | None) -> list[str]:
+    lines = [
+        "| v_x,cmd [m/s] | v_x mean [m/s] | v_x RMS error [m/s] | power [W] | apex [m] (error) | falls |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v, s in ((m or {}).get("sweep") or {}).items():
+        lines.append(
+            f"| {v} | {_fmt(_mean(s, 'vx_mean'))} | {_fmt(_mean(s, 'vx_rms_error'))} | {_fmt(_mean(s, 'mean_power_w'))} "
+            f"| {_fmt(_mean(s, 'apex_height_mean'), 3)} ({_fmt(_mean(s, 'apex_height_error'), 3)}) | {_falls(s)} |"
+        )
+    return lines
+
+
+def reduction(p_ours, p_other) -> float | None:
+    return None if p_ours is None or not p_other else 100.0 * (p_other - p_ours) / p_other
+
+
+def ablation_table(runs: dict[str, Run], hover: dict | None) -> list[str]:
+    ours = _mean(runs["hop_forward"].eval("headline"), "mean_power_w") if "hop_forward" in runs else None
+    paper = {
+        "hop_forward": f"{PAPER['power_w']} W",
+        "hop_forward_naive": f"{PAPER['naive_power_w']} W, hover-hopping, {PAPER['naive_reduction']} %",
+        "hop_forward_no_eff": f"{PAPER['no_eff_power_w']} W, high-loss hopping, {PAPER['no_eff_reduction']} %",
+        "hop_forward_no_phase": "dispersed pitch limit cycle (Fig. 7), no power given",
+        "hover": f"{PAPER['naive_power_w']} W (the hovering baseline)",
+    }
+    lines = [
+        "| policy | mean power [W] | flight / stance [W] | reduction by ours | v_x [m/s] | apex error [m] | "
+        "hops [Hz] | stance fraction | falls | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    rows = [(t, runs[t].eval("headline")) for t in runs if t != "hop_in_place"] + [("hover", hover)]
+    for name, m in rows:
+        p = _mean(m, "mean_power_w")
+        red = "-" if name == "hop_forward" else _fmt(reduction(ours, p), 0, " %")
+        lines.append(
+            f"| {name} | {_ci(m, 'mean_power_w')} | {_fmt(_mean(m, 'mean_power_flight_w'))} / "
+            f"{_fmt(_mean(m, 'mean_power_stance_w'))} | {red} | {_ci(m, 'vx_mean')} | "
+            f"{_ci(m, 'apex_height_error', 3)} | {_ci(m, 'hop_frequency_hz')} | {_fmt(_mean(m, 'stance_fraction'))} | "
+            f"{_falls(m)} | {paper.get(name, '-')} |"
+        )
+    return lines
+
+
+def targets(runs: dict[str, Run]) -> list[str]:
+    """The recipe's targets, each met or not, read from the metrics."""
+    fwd = runs.get("hop_forward")
+    m = fwd.eval("headline") if fwd else None
+    rows = []
+
+    def add(what, value, ok):
+        rows.append(f"| {what} | {value} | {_ok(ok)} |")
+
+    p, vx, apex = _mean(m, "mean_power_w"), _mean(m, "vx_mean"), _mean(m, "apex_height_error")
+    add("headline power <= 3.32 W (aim 1.66 W)", _fmt(p, 2, " W"), None if p is None else p <= PAPER["power_w"])
+    add("headline v_x within 0.1 m/s of 1.5", _fmt(vx), None if vx is None else abs(vx - 1.5) <= TARGETS["vx_tol"])
+    add("headline apex error <= 0.05 m", _fmt(apex, 3, " m"), None if apex is None else apex <= TARGETS["apex_tol"])
+    add("headline: no falls", _falls(m), None if m is None else _falls(m) == 0)
+    pf, ps = _mean(m, "mean_power_flight_w"), _mean(m, "mean_power_stance_w")
+    add("power pulsed into stance", f"{_fmt(pf)} / {_fmt(ps)} W", None if pf is None or ps is None else ps > 2 * pf)
+    cells = grid_cells(fwd.eval("grid") if fwd else None)
+    if cells:
+        met = sum(bool(c.get("ok")) for c in cells)
+        add("command grid: every cell meets v_x, apex, no falls", f"{met} of {len(cells)} cells", met == len(cells))
+    step = (fwd.eval("step") or {}).get("step") if fwd else None
+    settle = _mean(step, "settle_time_s") if step else None
+    add("command step 0.5 -> 1.5 m/s settles within 2 s", _fmt(settle, 2, " s"), None if settle is None else settle <= 2)
+    drift = _mean(m, "drift_per_5m")
+    add("sideways drift <= 0.1 m per 5 m", _fmt(drift, 3, " m"), None if drift is None else drift <= 0.1)
+    if fwd:
+        from hopnewton.reproduce import ROBUSTNESS
+
+        falls = [_falls(fwd.eval(name)) for name in ROBUSTNESS]
+        hops = [_mean(fwd.eval(name), "hop_frequency_hz") for name in ROBUSTNESS]
+        ok = None if None in falls or None in hops else all(f == 0 for f in falls) and all(h >= 1 for h in hops)
+        add("robustness (mass x0.9/x1.1, e = 0/0.3): hopping, no falls", f"falls {falls}", ok)
+    for task, run in runs.items():
+        if run.record:
+            s = run.record["wall_clock_s"]
+            add(f"{task} trained within 5 min", f"{s:.0f} s", s <= TARGETS["train_s"])
+    return ["| target | measured | status |", "|---|---|---|", *rows]
+
+
+# ---------------------------------------------------------------------------------------------- the page
+
+
+def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
+    """Compare, plot, stage the models and write OUT/RESULTS.md; returns its path."""
+    from dataclasses import replace
+
+    from hopnewton.evaluate import EvalArgs, compare
+
+    runs = {t: Run(out, t) for t in tasks}
+    figs = out / "figures" / "results"
+    figs.mkdir(parents=True, exist_ok=True)
+    stage_models(out, runs)
+    fig_wallclock(runs, figs / "training_wallclock.png")
+    rep = json.loads((out / "reproduce.json").read_text()) if (out / "reproduce.json").is_file() else {}
+    fwd = runs.get("hop_forward")
+    hover = fwd.eval("hover") if fwd else None
+    compare_items = [str(r.eval_dir("headline")) for t, r in runs.items() if t != "hop_in_place" and r.eval("headline")]
+    if fwd and hover:
+        compare_items.append(str(fwd.eval_dir("hover")))
+    if len(compare_items) > 1:
+        compare(replace(EvalArgs(), compare=compare_items, out=out / "compare", progress=False))
+        for name in ("power_comparison.png", "pitch_phase_comparison.png"):
+            _copy_figure(out / "compare" / name, figs, name)
+    if fwd:
+        for name in HEADLINE_FIGURES:
+            _copy_figure(fwd.eval_dir("headline") / name, figs, name)
+        _copy_figure(fwd.eval_dir("grid") / "grid.png", figs, "grid.png")
+        _copy_figure(fwd.eval_dir("step") / "step.png", figs, "step.png")
+        _copy_figure(fwd.eval_dir("sweep") / "tracking.png", figs, "tracking.png")
+    if "hop_in_place" in runs:
+        _copy_figure(runs["hop_in_place"].eval_dir("grid") / "grid.png", figs, "grid_in_place.png")
+
+    lines = [
+        "# Results: the recipe against the paper",
+        "",
+        "Everything on this page was made by one command, `python scripts/reproduce.py --update-repo`: it trains the",
+        "five tasks side by side on one device, each with `python scripts/train.py --task TASK` and the task's",
+        "defaults (no other option), evaluates each policy with `scripts/evaluate.py` (randomization off, the first",
+        "30 % of each rollout discarded as in the paper, mean and 95 % CI over envs: Student t over the envs of a",
+        "run), and writes this page, its figures and `models/<task>/`."
+        + (
+            f" This run: {rep.get('device', '?')}, {rep.get('wall_clock_s', 0):.0f} s in all"
+            f"{' (--quick: toy sizes, not results)' if rep.get('quick') else ''}."
+            if rep
+            else ""
+        ),
+        "",
+        "## Training",
+        "",
+        *training_table(runs),
+        "",
+        "Each `models/<task>/` holds that run's final checkpoint, `config.json`, `record.json` (command, seed, commit,",
+        "device, wall-clock, env-steps, library versions), `progress.csv` (per-iteration metrics against",
+        "wall-clock) and `exported/` (TorchScript and ONNX). `tests/test_models.py` checks each saved config",
+        "equals its task's current defaults.",
+        "",
+        "![target metrics against wall-clock](figures/results/training_wallclock.png)",
+        "",
+    ]
+    if fwd:
+        m = fwd.eval("headline")
+        lines += [
+            "## Headline: v_x,cmd = 1.5 m/s, z_tgt = 0.4 m (the paper's Fig. 3-5)",
+            "",
+            f"`{_eval_cmd(fwd, 'headline')} --out out/eval/ours`",
+            "",
+            *headline_table(m),
+            "",
+            "![kinematics](figures/results/kinematics.png)",
+            "![power](figures/results/power.png)",
+            "",
+            "More figures of the same rollout: [vertical phase portrait](figures/results/vertical_phase.png),",
+            "[efficiency map](figures/results/efficiency_map.png), [pitch phase portrait](figures/results/pitch_phase.png).",
+            "",
+            "## The command grid",
+            "",
+            f"`{_eval_cmd(fwd, 'grid')} --out out/eval/grid` (one batched rollout, 16 envs per cell x 10 s).",
+            "Targets per cell: |v_x - cmd| <= 0.1 m/s (0.15 at 2 m/s), apex error <= 0.05 m, no falls.",
+            "",
+            *grid_table(fwd.eval("grid")),
+            "",
+            "![grid](figures/results/grid.png)",
+            "",
+        ]
+        step = (fwd.eval("step") or {}).get("step")
+        lines += [
+            "## A command step inside an episode (the paper's Fig. 3)",
+            "",
+            f"`{_eval_cmd(fwd, 'step')} --out out/eval/step`: v_x,cmd 0.5 m/s until 3 s, then 1.5 m/s. Settle time:",
+            "the first time after the step from which the 0.5 s moving average of v_x stays within 0.1 m/s of 1.5.",
+            "",
+            f"Settle time: {_ci(step, 'settle_time_s') if step else '-'} s.",
+            "",
+            "![step](figures/results/step.png)",
+            "",
+            "## Tracking across speeds (the paper's Fig. 9), z_tgt = 0.4 m",
+            "",
+            f"`{_eval_cmd(fwd, 'sweep')} --out out/eval/sweep`",
+            "",
+            *sweep_table(fwd.eval("sweep")),
+            "",
+            "![tracking](figures/results/tracking.png)",
+            "",
+            "## Robustness (same policy, headline command)",
+            "",
+            *robustness_table(fwd),
+            "",
+        ]
+    lines += [
+        "## Ablations (the paper's Sec. IV-D/E), headline command",
+        "",
+        "Each ablation is trained like ours, with its task's defaults: the same recipe minus the ablated term. The",
+        "hover baseline is `python scripts/evaluate.py --policy hover` (a PID flight controller, no leg). Reduction",
+        "by ours = (P_row - P_ours) / P_row.",
+        "",
+        *ablation_table({t: r for t, r in runs.items()}, hover),
+        "",
+        "![power comparison](figures/results/power_comparison.png)",
+        "![pitch phase comparison](figures/results/pitch_phase_comparison.png)",
+        "",
+    ]
+    if "hop_in_place" in runs:
+        ip = runs["hop_in_place"]
+        lines += [
+            "## Hopping in place",
+            "",
+            f"`{_eval_cmd(ip, 'headline')}`",
+            "",
+            *headline_table(ip.eval("headline"))[:2],
+            *[row for row in headline_table(ip.eval("headline"))[2:] if "forward velocity" not in row],
+            "",
+            f"Heights (`{_eval_cmd(ip, 'grid')}`):",
+            "",
+            *grid_table(ip.eval("grid")),
+            "",
+        ]
+    lines += ["## Against the targets", "", *targets(runs), ""]
+    path = out / "RESULTS.md"
+    path.write_text("\n".join(lines))
+    return path
