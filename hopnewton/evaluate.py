@@ -1,7 +1,8 @@
 """Evaluation behind ``scripts/evaluate.py``: deterministic rollouts, metrics.json, and the paper's figures.
 
-One evaluation = one batched rollout of ``num_envs`` hoppers with fixed commands (v_x_cmd, z_tgt), no
-domain randomization unless asked, recorded at the control rate (100 Hz) from the env's device arrays.
+One evaluation = one batched rollout of ``num_envs`` hoppers with per-env commands (v_x_cmd, z_tgt): one
+command, a speed sweep, a command grid, or a command step at T (the last two in :mod:`hopnewton.evaluate_grid`),
+no domain randomization unless asked, recorded at the control rate (100 Hz) from the env's device arrays.
 The first ``transient_fraction`` (30 %, as the paper does) of the duration is discarded for the
 steady-state metrics. Every scalar metric is reported per env and as the mean with a 95 % confidence
 interval (Student t over envs); docs/EVALUATION.md defines every key of metrics.json and every figure.
@@ -13,7 +14,7 @@ its metadata.json), a run directory, or the built-in baselines ``zero`` (passive
 throttle; the env receives ``a = 2 throttle - 1``, the inverse of its action mapping.
 
 Outputs in ``--out DIR``: ``metrics.json``, ``trajectory.npz`` (the recorded arrays, what ``--compare``
-and the figures read), the figures as PNG, and with ``--compare`` ``comparison.md``.
+and the figures read), the figures as PNG, with ``--grid`` ``grid.md``, and with ``--compare`` ``comparison.md``.
 """
 
 from __future__ import annotations
@@ -34,13 +35,16 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import REPO_ROOT
+from hopnewton import evaluate_grid as grid
 from hopnewton.config import run_env_config
+from hopnewton.evaluate_grid import GRID_HEIGHTS, GRID_SPEEDS
 
 G = 9.81
 DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
 DEFAULT_Z = 0.4
 BUILTIN_POLICIES = ("zero", "hover")
 SWEEP_SPEEDS = (0.5, 1.0, 1.5, 2.0)
+DEFAULT_STEP_TIME = 3.0  # [s] of --step
 PHASE_POINTS = 100  # samples per normalized hop cycle
 
 FIGURES = {
@@ -50,6 +54,8 @@ FIGURES = {
     "efficiency_map": "efficiency_map.png",
     "pitch_phase": "pitch_phase.png",
     "tracking": "tracking.png",  # --sweep only
+    "grid": "grid.png",  # --grid only
+    "step": "step.png",  # --step only
     "power_comparison": "power_comparison.png",  # --compare only
     "pitch_phase_comparison": "pitch_phase_comparison.png",  # --compare only
 }
@@ -72,6 +78,9 @@ SCALAR_METRICS: tuple[str, ...] = (
     "energy_steady_j",
     "distance_m",
     "cost_of_transport",
+    "lateral_drift_m",
+    "drift_per_5m",
+    "heading_change_rad",
 )
 EVENT_LISTS: tuple[str, ...] = ("touchdown_times", "liftoff_times", "apex_times", "apex_heights", "fall_times")
 
@@ -115,7 +124,15 @@ class EvalArgs:
     """Tracking across speeds: ``trials`` envs per speed in ``sweep_speeds``, one batched run."""
     sweep_speeds: tuple[float, ...] = SWEEP_SPEEDS
     trials: int = 10
-    """Envs per speed in a sweep."""
+    """Envs per speed in a sweep, per cell in a grid."""
+    grid: bool = False
+    """Command grid: ``trials`` envs per cell (v_x,cmd, z_tgt) of grid_speeds x grid_heights, one batched run."""
+    grid_speeds: tuple[float, ...] = GRID_SPEEDS
+    grid_heights: tuple[float, ...] = GRID_HEIGHTS
+    step: tuple[float, float] | None = None
+    """(V0, V1): every env is commanded V0 until ``step_time_s``, then V1 [m/s] (z at ``z``)."""
+    step_time_s: float = DEFAULT_STEP_TIME
+    """Time of the command step [s], in (0, duration)."""
     compare: list[str] = field(default_factory=list)
     """Policies or metrics.json files to compare; the first is the reference."""
     out: Path = REPO_ROOT / "out" / "eval"
@@ -151,7 +168,14 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
     p.add_argument("--randomize", action="store_true", help="keep the task's domain randomization")
     p.add_argument("--sweep", action="store_true", help="tracking across speeds (--trials envs per speed)")
     p.add_argument("--sweep-speeds", type=float, nargs="+", default=list(SWEEP_SPEEDS), metavar="V")
-    p.add_argument("--trials", type=int, default=10, help="envs per speed with --sweep (default 10)")
+    p.add_argument("--trials", type=int, default=10, help="envs per speed (--sweep) or per cell (--grid) (default 10)")
+    p.add_argument("--grid", action="store_true", help="command grid: --trials envs per (v_x,cmd, z_tgt) cell")
+    p.add_argument("--grid-speeds", type=float, nargs="+", metavar="V", help=f"grid v_x,cmd (default {GRID_SPEEDS})")
+    p.add_argument("--grid-heights", type=float, nargs="+", metavar="Z", help=f"grid z_tgt (default {GRID_HEIGHTS})")
+    p.add_argument(
+        "--step", type=float, nargs=2, metavar=("V0", "V1"), help="command step V0 -> V1 [m/s] at --step-time"
+    )
+    p.add_argument("--step-time", type=float, help=f"time of the command step [s] (default {DEFAULT_STEP_TIME})")
     p.add_argument("--transient-fraction", type=float, default=0.3, help="discarded leading fraction (default 0.3)")
     p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
     p.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "eval", help="output directory")
@@ -160,6 +184,13 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
     a = p.parse_args(argv)
     if a.checkpoint is None and a.policy is None and not a.compare:
         p.error("one of --checkpoint, --policy or --compare is required")
+    for flag, value, needs in (
+        ("--grid-speeds", a.grid_speeds, a.grid),
+        ("--grid-heights", a.grid_heights, a.grid),
+        ("--step-time", a.step_time, a.step),
+    ):
+        if value is not None and not needs:
+            raise EvalError(f"{flag} needs {'--grid' if flag.startswith('--grid') else '--step'}")
     return EvalArgs(
         checkpoint=a.checkpoint,
         policy=a.policy,
@@ -177,6 +208,11 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
         sweep=a.sweep,
         sweep_speeds=tuple(a.sweep_speeds),
         trials=a.trials,
+        grid=a.grid,
+        grid_speeds=tuple(GRID_SPEEDS if a.grid_speeds is None else a.grid_speeds),
+        grid_heights=tuple(GRID_HEIGHTS if a.grid_heights is None else a.grid_heights),
+        step=tuple(a.step) if a.step is not None else None,
+        step_time_s=DEFAULT_STEP_TIME if a.step_time is None else a.step_time,
         compare=list(a.compare),
         out=a.out,
         transient_fraction=a.transient_fraction,
@@ -207,6 +243,27 @@ def check_args(args: EvalArgs) -> None:
             raise EvalError(f"{name} must be a finite number, got {v}")
     if args.sweep and not args.sweep_speeds:
         raise EvalError("--sweep-speeds needs at least one speed")
+    modes = {"--sweep": args.sweep, "--grid": args.grid, "--step": args.step is not None, "--compare": args.compare}
+    modes = [name for name, on in modes.items() if on]
+    if len(modes) > 1:
+        raise EvalError(f"{' and '.join(modes)} cannot be combined: pick one")
+    if args.grid:
+        if args.vx is not None or args.z is not None:
+            raise EvalError("--vx and --z do not apply to --grid; set the cells with --grid-speeds and --grid-heights")
+        for name, values in (("--grid-speeds", args.grid_speeds), ("--grid-heights", args.grid_heights)):
+            if not values:
+                raise EvalError(f"{name} needs at least one value")
+            if not all(math.isfinite(v) for v in values):
+                raise EvalError(f"{name} must be finite numbers, got {' '.join(f'{v:g}' for v in values)}")
+            if len(set(values)) != len(values):
+                raise EvalError(f"{name} has a value twice: {' '.join(f'{v:g}' for v in values)}")
+    if args.step is not None:
+        if args.vx is not None:
+            raise EvalError("--vx does not apply to --step; its commands are V0 and V1")
+        if len(args.step) != 2 or not all(math.isfinite(v) for v in args.step):
+            raise EvalError(f"--step needs two finite speeds V0 V1, got {' '.join(f'{v:g}' for v in args.step)}")
+        if not (math.isfinite(args.step_time_s) and 0.0 < args.step_time_s < args.duration_s):
+            raise EvalError(f"--step-time must be in (0, --duration {args.duration_s:g}), got {args.step_time_s:g}")
 
 
 def restitution_to_dampratio(e: float) -> float:
@@ -416,8 +473,19 @@ def make_policy(source: PolicySource, env) -> Policy:
 # --------------------------------------------------------------------------------------------------- env
 
 
-def build_env_config(source: PolicySource, args: EvalArgs, num_envs: int, vx_range: tuple[float, float], z: float):
-    """The task's EnvConfig (with the training run's physics from config.json) set up for evaluation."""
+def build_env_config(
+    source: PolicySource,
+    args: EvalArgs,
+    num_envs: int,
+    vx_range: tuple[float, float],
+    z: float | tuple[float, float],
+):
+    """The task's EnvConfig (with the training run's physics from config.json) set up for evaluation.
+
+    ``vx_range`` and ``z`` (one height, or a (low, high) range) must hold every env's command: the env
+    samples its commands from them at a reset before :func:`rollout` pins them again.
+    """
+    z_range = (float(z), float(z)) if np.isscalar(z) else (float(z[0]), float(z[1]))
     run_env = (source.run_config or {}).get("env")
     try:
         env_cfg = run_env_config(source.task, run_env)
@@ -431,7 +499,7 @@ def build_env_config(source: PolicySource, args: EvalArgs, num_envs: int, vx_ran
             device=args.device,
             seed=args.seed,
             vx_cmd_range=tuple(vx_range),
-            z_tgt_range=(z, z),
+            z_tgt_range=z_range,
             command_resample_s=0.0,
             episode_length_s=args.duration_s + 100 * dt,  # no timeouts inside the rollout
             init_vx_fraction=(0.0, 0.0),  # start without forward speed: the tracking transient is part of the test
@@ -570,8 +638,10 @@ def rollout(
 ) -> Trajectory:
     """Run ``num_steps`` control steps with each env's command pinned to ``v_x_cmd[i]``, ``z_tgt[i]``.
 
-    The commands are written into the env's command arrays at the start and after every reset (the env
-    would resample them from its ranges) and into the observation's command columns the policy sees.
+    ``v_x_cmd`` is per env (N,) (or a scalar), or a schedule (num_steps, N): row k is the command of step k
+    (from t_k), what the policy sees at t_k. ``z_tgt`` is per env (N,). The commands are written into the
+    env's command arrays at the start, when the schedule changes and after every reset (the env would
+    resample them from its ranges), and into the observation's command columns the policy sees.
     """
     import torch
     import warp as wp
@@ -580,7 +650,14 @@ def rollout(
 
     cols = {f.name: f.columns.start for f in OBS_LAYOUT}
     n, dev = env.num_envs, env.device
-    vx = np.broadcast_to(np.asarray(v_x_cmd, np.float32), (n,)).copy()
+    v_x_cmd = np.asarray(v_x_cmd, np.float32)
+    if v_x_cmd.ndim == 2:
+        if v_x_cmd.shape[0] != num_steps:
+            raise ValueError(f"a v_x_cmd schedule needs {num_steps} rows, got {v_x_cmd.shape[0]}")
+        schedule = np.broadcast_to(v_x_cmd, (num_steps, n)).copy()
+    else:
+        schedule = np.broadcast_to(v_x_cmd, (max(num_steps, 1), n)).copy()
+    vx = schedule[0].copy()
     zt = np.broadcast_to(np.asarray(z_tgt, np.float32), (n,)).copy()
     vx_t = torch.as_tensor(vx, device=dev)
     zt_t = torch.as_tensor(zt, device=dev)
@@ -588,6 +665,7 @@ def rollout(
     def pin_commands():
         env.v_x_cmd.assign(vx)
         env.z_tgt.assign(zt)
+        vx_t.copy_(torch.as_tensor(vx, device=dev))
 
     def policy_obs(obs):
         obs = obs["policy"]
@@ -638,8 +716,13 @@ def rollout(
         done = dones.bool()
         steps["done"].append(done.cpu().numpy())
         record_state()
-        if bool(done.any()):
+        changed = k + 1 < num_steps and not np.array_equal(schedule[k + 1], vx)
+        if changed:
+            vx[:] = schedule[k + 1]
+        any_done = bool(done.any())
+        if any_done:
             policy.reset(done)
+        if changed or any_done:
             pin_commands()
         obs = policy_obs(obs_td)
         if progress is not None:
@@ -651,7 +734,7 @@ def rollout(
     return Trajectory(
         dt=float(env.control_dt),
         **{k: np.stack(v) for k, v in states.items()},
-        v_x_cmd=np.tile(vx.astype(np.float64), (num_steps + 1, 1)),
+        v_x_cmd=np.concatenate([schedule[:num_steps], schedule[-1:]]).astype(np.float64),
         z_tgt=np.tile(zt.astype(np.float64), (num_steps + 1, 1)),
         **{k: np.stack(v) for k, v in steps.items()},
         mass_kg=asset.body_mass_kg * mass_scale + asset.foot_mass_kg,
@@ -715,6 +798,30 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if x is not None and np.isfinite(x) else None
 
 
+def drift_metrics(traj: Trajectory, env: int, t0: float) -> dict:
+    """Lateral drift and heading change of env ``env`` over the steady window (state rows from t0 to the end).
+
+    ``lateral_drift_m`` = abs(y_end - y_0) [m]; ``drift_per_5m`` = lateral_drift_m / abs(x_end - x_0) x 5 (None
+    below 0.5 m of travel); ``heading_change_rad`` = max over the window of abs(yaw - yaw_0), yaw unwrapped.
+    All None if the env reset in the window (its position and heading jump to the new initial state).
+    """
+    k0 = int(np.searchsorted(traj.t[1:], t0 + 1e-9, side="right"))  # the first steady step (env_metrics' mask)
+    none = {"lateral_drift_m": None, "drift_per_5m": None, "heading_change_rad": None}
+    if k0 >= traj.num_steps or np.any(traj.done[k0:, env]):
+        return none
+    pos = traj.pos_w[k0:, env].astype(np.float64)
+    if not np.all(np.isfinite(pos)):
+        return none
+    _, _, yaw = euler_zyx(traj.quat_w[k0:, env])
+    drift = float(abs(pos[-1, 1] - pos[0, 1]))
+    dx = float(abs(pos[-1, 0] - pos[0, 0]))
+    return {
+        "lateral_drift_m": drift,
+        "drift_per_5m": drift / dx * 5.0 if dx >= 0.5 else None,
+        "heading_change_rad": _finite_or_none(np.max(np.abs(np.unwrap(yaw) - yaw[0]))),
+    }
+
+
 def env_metrics(traj: Trajectory, env: int, transient_fraction: float = 0.3) -> dict:
     """Scalar metrics and event lists of one env (docs/EVALUATION.md defines each)."""
     dt, k_steps = traj.dt, traj.num_steps
@@ -762,6 +869,7 @@ def env_metrics(traj: Trajectory, env: int, transient_fraction: float = 0.3) -> 
         "energy_steady_j": energy_steady,
         "distance_m": distance,
         "cost_of_transport": _finite_or_none(cot),
+        **drift_metrics(traj, env, t0),
         "touchdown_times": td_times.round(4).tolist(),
         "liftoff_times": lo_times.round(4).tolist(),
         "apex_times": apex_t.round(4).tolist(),
@@ -1158,36 +1266,78 @@ def check_command(name: str, value: float, rng: tuple[float, float] | None, sour
     print(f"warning: {msg}", file=sys.stderr)
 
 
-def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: bool = False) -> dict:
-    """One evaluation (a single command, or ``--sweep``) into ``args.out``. Returns the metrics dict."""
-    import torch
+@dataclass
+class CommandPlan:
+    """The per-env commands of one evaluation, checked against the policy's training ranges."""
 
-    check_args(args)
-    source = source or resolve_policy(args.checkpoint or args.policy, args.task)
+    vx_env: np.ndarray
+    """(N,) v_x,cmd [m/s] of the steady window (V1 with --step)."""
+    z_env: np.ndarray
+    """(N,) z_tgt [m]."""
+    vx_focus: float | None
+    """Command of the single-rollout figures (with --sweep the speed nearest --vx; None with --grid)."""
+    z_focus: float | None
+    vx_range: tuple[float, float]
+    """Every v_x,cmd of the rollout, the step's V0 included (the env's command range)."""
+
+
+def command_plan(args: EvalArgs, source: PolicySource) -> CommandPlan:
+    """The commands of a single run, ``--sweep``, ``--grid`` or ``--step``; EvalError for one out of range."""
+
+    def check(name, values, rng):
+        for v in values:
+            check_command(name, float(v), rng, source, args.allow_out_of_range)
+
+    if args.grid:
+        _, vx_env, z_env = grid.grid_commands(args.grid_speeds, args.grid_heights, args.trials)
+        check("grid speed", args.grid_speeds, source.vx_range)
+        check("grid height", args.grid_heights, source.z_range)
+        return CommandPlan(vx_env, z_env, None, None, (float(vx_env.min()), float(vx_env.max())))
     z = _default_command(args.z, DEFAULT_Z, source.z_range)
     check_command("--z", z, source.z_range, source, args.allow_out_of_range)
     if args.sweep:
         speeds = [float(v) for v in args.sweep_speeds]
-        for v in speeds:
-            check_command("sweep speed", v, source.vx_range, source, args.allow_out_of_range)
+        check("sweep speed", speeds, source.vx_range)
         vx_env = np.repeat(speeds, args.trials)
         vx_focus = min(speeds, key=lambda v: abs(v - _default_command(args.vx, DEFAULT_VX, source.vx_range)))
+        vx_range = (min(speeds), max(speeds))
+    elif args.step is not None:
+        v0, v1 = (float(v) for v in args.step)
+        check("--step speed", (v0, v1), source.vx_range)
+        vx_env, vx_focus, vx_range = np.full(args.num_envs, v1), v1, (min(v0, v1), max(v0, v1))
     else:
         vx = _default_command(args.vx, DEFAULT_VX, source.vx_range)
         check_command("--vx", vx, source.vx_range, source, args.allow_out_of_range)
-        vx_env = np.full(args.num_envs, vx)
-        vx_focus = vx
+        vx_env, vx_focus, vx_range = np.full(args.num_envs, vx), vx, (vx, vx)
+    return CommandPlan(vx_env, np.full(len(vx_env), z), vx_focus, z, vx_range)
+
+
+def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: bool = False) -> dict:
+    """One evaluation (a single command, ``--sweep``, ``--grid`` or ``--step``) into ``args.out``.
+
+    Returns the metrics dict (what metrics.json holds) plus ``"_trajectory"``, the :class:`Trajectory`.
+    """
+    import torch
+
+    check_args(args)
+    source = source or resolve_policy(args.checkpoint or args.policy, args.task)
+    plan = command_plan(args, source)
     torch.manual_seed(args.seed)
-    env_cfg = build_env_config(source, args, len(vx_env), (float(vx_env.min()), float(vx_env.max())), z)
+    z_range = (float(plan.z_env.min()), float(plan.z_env.max()))
+    env_cfg = build_env_config(source, args, len(plan.vx_env), plan.vx_range, z_range)
     t_start = time.time()
     env = make_env(env_cfg, args)
     policy = make_policy(source, env)
     num_steps = int(round(args.duration_s / env.control_dt))
+    vx_cmd = plan.vx_env
+    if args.step is not None:
+        v0, v1 = args.step
+        vx_cmd = grid.step_schedule(num_steps, env.control_dt, len(vx_cmd), v0, v1, args.step_time_s)
     bar = ProgressBar(num_steps, f"{source.label} ", enabled=args.progress)
     t_roll = time.time()
-    traj = rollout(env, policy, num_steps, vx_env, np.full(len(vx_env), z), record_body_q, bar)
+    traj = rollout(env, policy, num_steps, vx_cmd, plan.z_env, record_body_q, bar)
     t_done = time.time()
-    metrics = write_outputs(args, source, traj, vx_env, vx_focus, z, env_cfg)
+    metrics = write_outputs(args, source, traj, plan, env_cfg)
     metrics["timing_s"] = {
         "build": round(t_roll - t_start, 2),
         "rollout": round(t_done - t_roll, 2),
@@ -1198,52 +1348,106 @@ def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: 
     return metrics
 
 
-def write_outputs(args: EvalArgs, source: PolicySource, traj: Trajectory, vx_env, vx_focus, z, env_cfg) -> dict:
+def write_outputs(args: EvalArgs, source: PolicySource, traj: Trajectory, plan: CommandPlan, env_cfg) -> dict:
+    """metrics.json's content (returned, not written), trajectory.npz, grid.md and the figures, into ``args.out``."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     duration = traj.num_steps * traj.dt
-    t0 = args.transient_fraction * duration
+    frac = args.transient_fraction
+    if args.step is not None:  # the steady window is the response to the step: from the step to the end
+        t_step = grid.step_index(traj.dt, args.step_time_s) * traj.dt
+        frac = t_step / duration
+    t0 = frac * duration
     metrics: dict = {
         "policy": {"label": source.label, "kind": source.kind, "task": source.task, "path": str(source.path or "")},
-        "command": {"vx": float(vx_focus) if not args.sweep else None, "z": float(z)},
+        "command": {"vx": None if args.sweep else plan.vx_focus, "z": plan.z_focus},
         "settings": {
             "num_envs": traj.num_envs,
             "duration_s": duration,
             "control_dt_s": traj.dt,
             "seed": args.seed,
             "device": args.device,
-            "transient_fraction": args.transient_fraction,
+            "transient_fraction": frac,
             "steady_window_s": [t0, duration],
             "randomize": args.randomize,
             "mass_scale": traj.mass_scale.tolist(),
             "contact_dampratio": traj.contact_dampratio.tolist(),
             "restitution_nominal": [dampratio_to_restitution(d) for d in traj.contact_dampratio],
             "mass_kg": traj.mass_kg.tolist(),
-            "v_x_cmd": [float(v) for v in vx_env],
+            "v_x_cmd": [float(v) for v in plan.vx_env],
+            "z_tgt": [float(z) for z in plan.z_env],
             "init": {
                 "z_range_m": list(env_cfg.init_z_range),
                 "vz_range_m_s": list(env_cfg.init_vz_range),
                 "tilt_rad": env_cfg.init_tilt_rad,
+                "yaw_rad": env_cfg.init_yaw_rad,
                 "rate_rad_s": env_cfg.init_rate_rad_s,
                 "vx_fraction": list(env_cfg.init_vx_fraction),
             },
         },
     }
-    metrics.update(compute_metrics(traj, args.transient_fraction))
-    focus_envs = np.flatnonzero(np.isclose(vx_env, vx_focus))
+    metrics.update(compute_metrics(traj, frac))
+    figures = []
     if args.sweep:
         groups = {}
         for v in args.sweep_speeds:
-            envs = np.flatnonzero(np.isclose(vx_env, v))
-            groups[float(v)] = {"envs": envs, "metrics": compute_metrics(traj, args.transient_fraction, envs)}
+            envs = np.flatnonzero(np.isclose(plan.vx_env, v))
+            groups[float(v)] = {"envs": envs, "metrics": compute_metrics(traj, frac, envs)}
         metrics["sweep"] = {f"{v:g}": g["metrics"] for v, g in groups.items()}
+    if args.grid:
+        cells, _, _ = grid.grid_commands(args.grid_speeds, args.grid_heights, args.trials)
+        n = args.trials
+        cell_metrics = [compute_metrics(traj, frac, np.arange(c * n, (c + 1) * n)) for c in range(len(cells))]
+        summary = [grid.cell_summary(v, z, m) for (v, z), m in zip(cells, cell_metrics, strict=True)]
+        metrics["grid"] = {
+            "speeds": [float(v) for v in args.grid_speeds],
+            "heights": [float(z) for z in args.grid_heights],
+            "trials": n,
+            "cells": [{"vx_cmd": v, "z_tgt": z, "metrics": m} for (v, z), m in zip(cells, cell_metrics, strict=True)],
+        }
+        metrics["grid_summary"] = {"targets": grid.grid_targets(), "cells": summary}
+        metrics["grid_cells_met"] = int(sum(c["ok"] for c in summary))
+        header = (
+            f"Command grid of {source.label}: {n} envs per cell x {duration:g} s, steady window from {t0:g} s; "
+            f"targets: abs(v_x mean - v_x,cmd) <= {grid.VX_TOL:g} m/s ({grid.VX_TOL_FAST:g} at "
+            f"{grid.FAST_SPEED:g} m/s), apex error <= {grid.APEX_TOL:g} m, no falls, hop frequency >= "
+            f"{grid.MIN_HOP_HZ:g} Hz. Means over the cell's envs.\n\n"
+        )
+        (out / "grid.md").write_text(header + grid.grid_table(summary))
+        if args.figures:
+            title = f"Command grid, {n} envs per cell ({source.label}); hatched / red: misses its target or falls"
+            grid.fig_grid(summary, args.grid_speeds, args.grid_heights, out / FIGURES["grid"], title)
+            figures.append(FIGURES["grid"])
+    if args.step is not None:
+        v0, v1 = (float(v) for v in args.step)
+        settle = grid.step_settle_times(traj.t, traj.lin_vel_w[:, :, 0], traj.done, v1, t_step)
+        metrics["step"] = {
+            "v0": v0,
+            "v1": v1,
+            "t_step": t_step,
+            "window_s": grid.SETTLE_WINDOW_S,
+            "tolerance_m_s": grid.SETTLE_TOL,
+            "settle_time_s": summarize(settle),
+            "settled": [s is not None for s in settle],
+        }
+        if args.figures:
+            title = (
+                f"Command step {v0:g} -> {v1:g} m/s at {t_step:g} s, {traj.num_envs} envs ({source.label}, "
+                f"z_tgt {plan.z_focus:g} m)"
+            )
+            grid.fig_step(traj.t, traj.lin_vel_w[:, :, 0], traj.v_x_cmd[:, 0], t_step, settle, out / FIGURES["step"],
+                          title)  # fmt: skip
+            figures.append(FIGURES["step"])
     traj.save(out / "trajectory.npz")
-    figures = []
-    if args.figures:
+    if args.figures and not args.grid:  # a grid's cells share no one command: it draws grid.png only
+        vx_focus, z = plan.vx_focus, plan.z_focus
+        focus_envs = np.flatnonzero(np.isclose(plan.vx_env, vx_focus))
         rep = int(focus_envs[0])
-        focus_metrics = compute_metrics(traj, args.transient_fraction, focus_envs) if args.sweep else metrics
+        focus_metrics = compute_metrics(traj, frac, focus_envs) if args.sweep else metrics
         p_rep = focus_metrics["mean_power_w"]["per_env"][0]
         head = f"{source.label}: v_x,cmd {vx_focus:g} m/s, z_tgt {z:g} m"
+        if args.step is not None:
+            head = f"{source.label}: v_x,cmd {args.step[0]:g} -> {args.step[1]:g} m/s at {t0:g} s, z_tgt {z:g} m"
         fig_kinematics(traj, rep, t0, out / FIGURES["kinematics"], f"Kinematics, env {rep}\n{head}")
         fig_vertical_phase(
             traj, rep, t0, out / FIGURES["vertical_phase"], f"Vertical phase portrait, env {rep}\n{head}"
@@ -1422,8 +1626,26 @@ def summary_line(metrics: dict) -> str:
         f"power {g('mean_power_w')} W (flight {g('mean_power_flight_w')}, stance {g('mean_power_stance_w')}) | "
         f"v_x {g('vx_mean')} m/s (RMS err {g('vx_rms_error', 3)}) | z RMS err {g('z_rms_error', 3)} m | "
         f"apex {g('apex_height_mean', 3)} m (err {g('apex_height_error', 3)}) | hops {g('hop_frequency_hz')} Hz | "
-        f"falls {int(sum(metrics['falls']['per_env']))}"
+        f"drift {g('lateral_drift_m', 3)} m ({g('drift_per_5m', 3)} per 5 m) | "
+        f"heading {g('heading_change_rad', 3)} rad | falls {int(sum(metrics['falls']['per_env']))}"
     )
+
+
+def mode_summary_line(metrics: dict, out: Path) -> str | None:
+    """The one-line result of ``--grid`` (cells meeting all targets, grid.md) or ``--step`` (settle time); else None."""
+    if "grid_summary" in metrics:
+        cells = metrics["grid_summary"]["cells"]
+        return (
+            f"grid: {metrics['grid_cells_met']} of {len(cells)} cells meet all targets "
+            f"(v_x, apex, no falls, hops); table in {out / 'grid.md'}"
+        )
+    if "step" in metrics:
+        st = metrics["step"]
+        return (
+            f"step {st['v0']:g} -> {st['v1']:g} m/s at {st['t_step']:g} s: "
+            f"settle time {_fmt(st['settle_time_s'], 2)} s ({sum(st['settled'])} of {len(st['settled'])} envs settled)"
+        )
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1440,6 +1662,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             metrics = evaluate(args)
             print(f"[hopnewton] {metrics['policy']['label']}: {summary_line(metrics)}")
+            mode_line = mode_summary_line(metrics, args.out)
+            if mode_line:
+                print(f"[hopnewton] {mode_line}")
             print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
 
     return run_cli(body, (EvalError, AssetError))

@@ -73,7 +73,7 @@ class Run:
         self.task = task
         self.dir = out / "tasks" / task
         self.status = _load(self.dir / "status.json") or {}
-        self.run_dir = Path(self.status["run_dir"]) if self.status.get("run_dir") else None
+        self.run_dir = out / self.status["run_dir"] if self.status.get("run_dir") else None
         self.record = _load(self.run_dir / "record.json") if self.run_dir else None
         self.config = _load(self.run_dir / "config.json") if self.run_dir else None
 
@@ -97,7 +97,9 @@ class Run:
         if not path or not path.is_file():
             return []
         with path.open() as f:
-            return [{k: float(v) if v not in ("", "None") else None for k, v in row.items()} for row in csv.DictReader(f)]
+            return [
+                {k: float(v) if v not in ("", "None") else None for k, v in row.items()} for row in csv.DictReader(f)
+            ]
 
 
 # ---------------------------------------------------------------------------------------------- staging
@@ -191,7 +193,7 @@ def training_table(runs: dict[str, Run]) -> list[str]:
             lines.append(f"| {task} | (no record) | | | | | | | |")
             continue
         lines.append(
-            f"| {task} | `python scripts/train.py --task {task}` | {r['device_name']} | {r['num_envs']} | "
+            f"| {task} | `{r['command']}` | {r['device_name']} | {r['num_envs']} | "
             f"{r['iterations']} | {r['env_steps'] / 1e6:.1f}M | {r['wall_clock_s']:.0f} | {r['seed']} | "
             f"`{r['commit'][:12]}` |"
         )
@@ -208,7 +210,8 @@ def headline_table(m: dict | None) -> list[str]:
         f"| forward velocity [m/s] (cmd 1.5) | converges to 1.5 (Fig. 3) | {_ci(m, 'vx_mean')} |",
         f"| apex height [m] (target 0.4) | ~0.05 below the target | {_ci(m, 'apex_height_mean', 3)} |",
         f"| apex error [m] | ~0.05 | {_ci(m, 'apex_height_error', 3)} |",
-        f"| hop frequency [Hz] / stance fraction | - | {_ci(m, 'hop_frequency_hz')} / {_fmt(_mean(m, 'stance_fraction'))} |",
+        f"| hop frequency [Hz] / stance fraction | - | {_ci(m, 'hop_frequency_hz')} / "
+        f"{_fmt(_mean(m, 'stance_fraction'))} |",
         f"| lateral drift per 5 m [m] / heading change [rad] | - | {_ci(m, 'drift_per_5m', 3)} / "
         f"{_ci(m, 'heading_change_rad', 3)} |",
         f"| cost of transport | - | {_ci(m, 'cost_of_transport')} |",
@@ -263,8 +266,9 @@ def sweep_table(m: dict | None) -> list[str]:
     ]
     for v, s in ((m or {}).get("sweep") or {}).items():
         lines.append(
-            f"| {v} | {_fmt(_mean(s, 'vx_mean'))} | {_fmt(_mean(s, 'vx_rms_error'))} | {_fmt(_mean(s, 'mean_power_w'))} "
-            f"| {_fmt(_mean(s, 'apex_height_mean'), 3)} ({_fmt(_mean(s, 'apex_height_error'), 3)}) | {_falls(s)} |"
+            f"| {v} | {_fmt(_mean(s, 'vx_mean'))} | {_fmt(_mean(s, 'vx_rms_error'))} | "
+            f"{_fmt(_mean(s, 'mean_power_w'))} | {_fmt(_mean(s, 'apex_height_mean'), 3)} "
+            f"({_fmt(_mean(s, 'apex_height_error'), 3)}) | {_falls(s)} |"
         )
     return lines
 
@@ -322,7 +326,9 @@ def targets(runs: dict[str, Run]) -> list[str]:
         add("command grid: every cell meets v_x, apex, no falls", f"{met} of {len(cells)} cells", met == len(cells))
     step = (fwd.eval("step") or {}).get("step") if fwd else None
     settle = _mean(step, "settle_time_s") if step else None
-    add("command step 0.5 -> 1.5 m/s settles within 2 s", _fmt(settle, 2, " s"), None if settle is None else settle <= 2)
+    add(
+        "command step 0.5 -> 1.5 m/s settles within 2 s", _fmt(settle, 2, " s"), None if settle is None else settle <= 2
+    )
     drift = _mean(m, "drift_per_5m")
     add("sideways drift <= 0.1 m per 5 m", _fmt(drift, 3, " m"), None if drift is None else drift <= 0.1)
     if fwd:
@@ -412,7 +418,8 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
             "![power](figures/results/power.png)",
             "",
             "More figures of the same rollout: [vertical phase portrait](figures/results/vertical_phase.png),",
-            "[efficiency map](figures/results/efficiency_map.png), [pitch phase portrait](figures/results/pitch_phase.png).",
+            "[efficiency map](figures/results/efficiency_map.png),",
+            "[pitch phase portrait](figures/results/pitch_phase.png).",
             "",
             "## The command grid",
             "",

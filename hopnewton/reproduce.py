@@ -59,7 +59,11 @@ class Size:
 
 FULL = Size(train_args=(), eval_envs=16, duration_s=10.0, trials=16, step=STEP)
 QUICK = Size(
-    train_args=("--num-envs", "4", "--max-iterations", "1"), eval_envs=2, duration_s=1.0, trials=1, step=(0.5, 1.5, 0.4, 1.0)
+    train_args=("--num-envs", "4", "--max-iterations", "1"),
+    eval_envs=2,
+    duration_s=1.0,
+    trials=1,
+    step=(0.5, 1.5, 0.4, 1.0),
 )
 
 
@@ -92,11 +96,13 @@ def evaluations(task: str, size: Size, checkpoint: Path) -> dict[str, list[str]]
         runs["sweep"] = ["--no-progress", "--sweep", "--trials", str(size.trials), "--z", f"{z:g}"]
         runs["sweep"] += ["--duration", f"{size.duration_s:g}"]
         for name, extra in ROBUSTNESS.items():
-            runs[name] = [*runs["headline"], *extra]
+            runs[name] = [*runs["headline"], *extra, "--no-figures"]
     elif task == "hop_in_place":
         grid = ["--no-progress", "--grid", "--grid-speeds", "0", "--trials", str(size.trials)]
         runs["grid"] = [*grid, "--duration", f"{size.duration_s:g}"]
-    return {name: args if "--policy" in args else ["--checkpoint", str(checkpoint), *args] for name, args in runs.items()}
+    return {
+        name: args if "--policy" in args else ["--checkpoint", str(checkpoint), *args] for name, args in runs.items()
+    }
 
 
 # ------------------------------------------------------------------------------------------------ worker
@@ -111,33 +117,62 @@ def final_checkpoint(run_dir: Path) -> Path:
 
 
 def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None) -> None:
-    """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``."""
-    from hopnewton import evaluate, train
+    """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``.
+    What an earlier worker finished there (the training, evaluations that succeeded) is kept, not redone."""
+    from hopnewton import evaluate
 
     task_dir = out / "tasks" / task
     task_dir.mkdir(parents=True, exist_ok=True)
     status = {"task": task, "stage": "train", "evaluations": {}}
+    if (task_dir / "status.json").is_file():
+        status = json.loads((task_dir / "status.json").read_text())
+    if status["stage"] != "train":
+        print(f"[reproduce] {task}: trained earlier in {status['run_dir']}", flush=True)
+        run_dir = out / status["run_dir"]
+    else:
+        run_dir = None
 
     def save():
         (task_dir / "status.json").write_text(json.dumps(status, indent=2))
 
     save()
-    argv = ["--task", task, "--device", device, "--seed", str(seed), "--log-root", str(out / "logs"), *size.train_args]
-    if time_limit_s is not None:
-        argv += ["--time-limit-s", f"{time_limit_s:g}"]
-    t0 = time.time()
-    run_dir = train.train(train.parse_args(argv))
-    status.update(run_dir=str(run_dir), train_s=round(time.time() - t0, 1), stage="evaluate")
-    save()
+    if run_dir is None:
+        run_dir = _train(task, out, device, size, seed, time_limit_s, status)
+        save()
     checkpoint = final_checkpoint(run_dir)
     for name, args in evaluations(task, size, checkpoint).items():
+        if status["evaluations"].get(name, {}).get("rc") == 0:
+            continue
         eval_out = task_dir / "eval" / name
+        if eval_out.exists():
+            shutil.rmtree(eval_out)  # a half-written evaluation of an earlier worker
         t0 = time.time()
         rc = evaluate.main([*args, "--device", device, "--out", str(eval_out)])
         status["evaluations"][name] = {"rc": rc, "out": str(eval_out), "seconds": round(time.time() - t0, 1)}
         save()
     status["stage"] = "done"
     save()
+
+
+def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None, status: dict) -> Path:
+    from hopnewton import train
+
+    # Only what places the output (and, for --quick, the toy size): device, seed and every setting are the defaults,
+    # so the run's record.json shows the README's command. A non-default device or seed is passed on as given.
+    argv = ["--task", task, "--log-root", str(out / "logs"), *size.train_args]
+    from hopnewton.train import default_device
+
+    if device != default_device():
+        argv += ["--device", device]
+    if seed != 0:
+        argv += ["--seed", str(seed)]
+    if time_limit_s is not None:
+        argv += ["--time-limit-s", f"{time_limit_s:g}"]
+    t0 = time.time()
+    run_dir = train.train(train.parse_args(argv))
+    # relative to ``out``, so that a run finished elsewhere (--continue, --report-only) still finds it
+    status.update(run_dir=str(run_dir.relative_to(out)), train_s=round(time.time() - t0, 1), stage="evaluate")
+    return run_dir
 
 
 # -------------------------------------------------------------------------------------------- the pipeline
@@ -153,6 +188,7 @@ class ReproduceArgs:
     seed: int
     time_limit_s: float | None
     report_only: bool
+    resume: bool
 
 
 def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
@@ -175,23 +211,33 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
         "--time-limit-s", type=float, default=None, help="a guard passed to every training (not part of the recipe)"
     )
     p.add_argument("--report-only", action="store_true", help="redo the report from the finished workers in --out")
+    p.add_argument(
+        "--continue",
+        dest="resume",
+        action="store_true",
+        help="finish an interrupted run in --out: keep its trainings and evaluations, do what is missing",
+    )
     a = p.parse_args(argv)
     unknown = [t for t in a.tasks if t not in tasks.TASKS]
     if unknown:
         raise ReproduceError(f"unknown task(s) {', '.join(unknown)}; available: {', '.join(tasks.TASKS)}")
     if a.quick and a.update_repo:
-        raise ReproduceError("--quick results are toy-sized: they never replace the committed ones (drop --update-repo)")
+        raise ReproduceError(
+            "--quick results are toy-sized: they never replace the committed ones (drop --update-repo)"
+        )
     if a.time_limit_s is not None and not (a.time_limit_s > 0 and a.time_limit_s < float("inf")):
         raise ReproduceError(f"--time-limit-s must be a positive finite number, got {a.time_limit_s}")
-    if a.report_only and a.out is None:
-        raise ReproduceError("--report-only needs --out (the directory of a finished run)")
+    if (a.report_only or a.resume) and a.out is None:
+        raise ReproduceError(f"{'--report-only' if a.report_only else '--continue'} needs --out (the run's directory)")
     out = a.out or REPO_ROOT / "out" / "reproduce" / time.strftime("%Y-%m-%d_%H-%M-%S")
-    if not a.report_only and out.exists() and any(out.iterdir()):
-        raise ReproduceError(f"{out} exists and is not empty: pick another --out")
-    if a.report_only and not (out / "tasks").is_dir():
-        raise ReproduceError(f"{out} holds no finished workers (no tasks/ folder)")
+    if not (a.report_only or a.resume) and out.exists() and any(out.iterdir()):
+        raise ReproduceError(f"{out} exists and is not empty: pick another --out (or --continue it)")
+    if (a.report_only or a.resume) and not (out / "tasks").is_dir():
+        raise ReproduceError(f"{out} holds no workers of a reproduce run (no tasks/ folder)")
     device = a.device or ("cpu" if a.quick else None)
-    return ReproduceArgs(out, device, tuple(a.tasks), a.quick, a.update_repo, a.seed, a.time_limit_s, a.report_only)
+    return ReproduceArgs(
+        out, device, tuple(a.tasks), a.quick, a.update_repo, a.seed, a.time_limit_s, a.report_only, a.resume
+    )
 
 
 def run_workers(args: ReproduceArgs, device: str) -> dict[str, int]:
@@ -217,13 +263,16 @@ def run_workers(args: ReproduceArgs, device: str) -> dict[str, int]:
 
 
 def archive(out: Path) -> Path:
-    """``out/reproduce.tar.gz``: everything in ``out`` but the trajectories and the intermediate checkpoints."""
+    """``out/reproduce.tar.gz``: everything in ``out`` but the trajectories, TensorBoard events and intermediate
+    checkpoints."""
     path = out / "reproduce.tar.gz"
     finals = {final_checkpoint(d) for d in (out / "logs").glob("*/*") if any(d.glob("model_*.pt"))}
 
     def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
         p = Path(info.name)
         if p.name == "trajectory.npz" or p.name == path.name or p.parent.name == "git":
+            return None
+        if p.name.startswith("events.out.tfevents"):  # TensorBoard's copy of progress.csv, stays in OUT/logs
             return None
         if p.suffix == ".pt" and p.name.startswith("model_") and out.parent / p not in finals:
             return None

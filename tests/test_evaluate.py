@@ -1,4 +1,5 @@
-"""scripts/evaluate.py on the CPU: metrics of a synthetic hop train, baselines end to end, checkpoints, bad input."""
+"""scripts/evaluate.py on the CPU: metrics of a synthetic hop train, baselines end to end (single run, --sweep,
+--grid, --step), checkpoints, bad input."""
 
 import json
 import math
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from hopnewton import evaluate as ev
+from hopnewton import evaluate_grid as eg
 from hopnewton.motor import MotorConfig, motor_power, motor_power_from_omega
 
 G = 9.81
@@ -31,8 +33,11 @@ ALWAYS_DEFINED = (
 # --------------------------------------------------------------------------------------- synthetic rollout
 
 
-def _synthetic(duration=10.0, dt=0.01, period=0.5, stance=0.1, vx=1.0, vx_cmd=1.2, fall_at=None):
-    """One env hopping with an exact ballistic flight: apex 0.13 + g (flight/2)^2 / 2, 2 W flight, 10 W stance."""
+def _synthetic(duration=10.0, dt=0.01, period=0.5, stance=0.1, vx=1.0, vx_cmd=1.2, fall_at=None, vy=0.0, yaw_rate=0.0):
+    """One env hopping with an exact ballistic flight: apex 0.13 + g (flight/2)^2 / 2, 2 W flight, 10 W stance.
+
+    ``vy`` [m/s] drifts it sideways, ``yaw_rate`` [rad/s] turns its heading (yaw = yaw_rate t).
+    """
     k = int(round(duration / dt))
     t = np.arange(k + 1) * dt
     phase = np.mod(t + 1e-9, period)
@@ -52,12 +57,14 @@ def _synthetic(duration=10.0, dt=0.01, period=0.5, stance=0.1, vx=1.0, vx_cmd=1.
     p_rotor = np.where(stance_step, 2.5, 0.5)
     pos = np.zeros((k + 1, 1, 3))
     pos[:, 0, 0] = vx * t
+    pos[:, 0, 1] = vy * t
     pos[:, 0, 2] = z
     vel = np.zeros((k + 1, 1, 3))
     vel[:, 0, 0] = vx
     vel[:, 0, 2] = vz
     quat = np.zeros((k + 1, 1, 4))
-    quat[..., 3] = 1.0
+    quat[:, 0, 2] = np.sin(yaw_rate * t / 2)
+    quat[:, 0, 3] = np.cos(yaw_rate * t / 2)
     steps4 = np.repeat(p_rotor[:, None, None], 4, axis=2)
     traj = ev.Trajectory(
         dt=dt,
@@ -108,6 +115,7 @@ def test_metrics_of_a_synthetic_hop_train():
     assert m["energy_steady_j"] == pytest.approx(m["mean_power_w"] * 7.0, rel=1e-9)
     assert m["cost_of_transport"] == pytest.approx(m["energy_steady_j"] / (0.099 * G * m["distance_m"]))
     assert m["falls"] == 0 and m["fall_times"] == []
+    assert m["lateral_drift_m"] == 0.0 and m["drift_per_5m"] == 0.0 and m["heading_change_rad"] == 0.0
     cycles = ev.hop_cycles(traj, [0], 3.0)
     assert cycles.shape == (14, ev.PHASE_POINTS, 2) and np.allclose(cycles, 0.0)
 
@@ -119,6 +127,79 @@ def test_a_reset_drops_the_hop_it_interrupts_and_counts_a_fall():
     m = ev.env_metrics(traj, 0, 0.3)
     assert m["falls"] == 1 and m["fall_times"] == [5.21]
     assert len(m["apex_heights"]) == n_apex - 1
+
+
+def test_drift_and_heading_over_the_steady_window():
+    # 2 cm/s sideways at 1 m/s forward over the steady window 3..10 s; the heading turns 0.5 rad/s, through +-pi.
+    traj, _, _ = _synthetic(vy=0.02, yaw_rate=0.5)
+    m = ev.env_metrics(traj, 0, 0.3)
+    assert m["lateral_drift_m"] == pytest.approx(0.02 * 7.0)
+    assert m["drift_per_5m"] == pytest.approx(0.02 * 7.0 / 7.0 * 5.0)
+    assert m["heading_change_rad"] == pytest.approx(0.5 * 7.0)  # unwrapped: more than pi
+    m = ev.env_metrics(traj, 0, 0.5)  # a later window: 5..10 s
+    assert m["lateral_drift_m"] == pytest.approx(0.1) and m["heading_change_rad"] == pytest.approx(2.5)
+    traj, _, _ = _synthetic(vx=0.05, vy=-0.02)  # 0.35 m of travel: too little for a per-5-m figure
+    m = ev.env_metrics(traj, 0, 0.3)
+    assert m["lateral_drift_m"] == pytest.approx(0.14) and m["drift_per_5m"] is None
+    traj, _, _ = _synthetic(vy=0.02, fall_at=520)  # a reset in the window: position and heading jump
+    m = ev.env_metrics(traj, 0, 0.3)
+    assert m["lateral_drift_m"] is None and m["drift_per_5m"] is None and m["heading_change_rad"] is None
+    traj, _, _ = _synthetic(vy=0.02, fall_at=100)  # ... but a fall in the transient does not count
+    assert ev.env_metrics(traj, 0, 0.3)["lateral_drift_m"] == pytest.approx(0.14)
+
+
+def test_settle_time_of_synthetic_step_responses():
+    dt, t_step, v0, v1 = 0.01, 2.0, 0.5, 1.5
+    t = np.arange(1001) * dt
+    tau = t - t_step
+    hop = 0.3 * np.sin(2 * np.pi * t / 0.5)  # one hop per 0.5 s: the window mean removes it
+    # A 2 s ramp from v0 to v1 (plus the hop) enters the +-0.1 band at 1.8 s after the step, for good.
+    ramp = np.where(tau < 0, v0, np.minimum(v0 + (v1 - v0) * tau / 2.0, v1)) + hop
+    assert eg.settle_time(t, ramp, v1, t_step) == pytest.approx(1.8, abs=0.02)
+    mean, on_ramp = eg.window_mean(t, ramp, t_step), (tau > 0.3) & (tau < 1.7)
+    assert np.all(np.isnan(mean[tau < 0])) and np.allclose(mean[on_ramp], (ramp - hop)[on_ramp], atol=0.01)
+    assert eg.settle_time(t, np.where(tau < 0, v0, v1) + hop, v1, t_step) == 0.0  # an ideal step
+    # In the band from 1 s, overshoots by 0.3 from 2 s to 3 s, back after: a centred 0.5 s window that
+    # overlaps the overshoot by less than a third has its mean within 0.1.
+    overshoot = np.where(tau < 1.0, v0, np.where((tau >= 2.0) & (tau < 3.0), v1 + 0.3, v1)) + hop
+    assert eg.settle_time(t, overshoot, v1, t_step) == pytest.approx(3.0 + 0.25 - 0.5 / 3, abs=0.02)
+    assert eg.settle_time(t, np.where(tau < 0, v0, v1 + 0.15) + hop, v1, t_step) is None  # settles off the band
+    assert eg.settle_time(t, np.where(tau < 7.8, v0, v1), v1, t_step) is None  # in the band for < 1 window
+    assert eg.settle_time(t, np.full_like(t, np.nan), v1, t_step) is None
+    assert eg.settle_time(t, ramp, v1, 9.8) is None  # less than one window after the step
+    # Per env: an env that resets after the step has no settle time.
+    v = np.stack([ramp, ramp], 1)
+    done = np.zeros((1000, 2), bool)
+    done[600, 1] = True
+    assert eg.step_settle_times(t, v, done, v1, t_step) == [pytest.approx(1.8, abs=0.02), None]
+    schedule = eg.step_schedule(10, 0.1, 3, v0, v1, 0.45)
+    assert schedule.shape == (10, 3) and np.all(schedule[:5] == v0) and np.all(schedule[5:] == v1)
+
+
+def test_grid_cells_and_targets():
+    cells, vx, z = eg.grid_commands((0.0, 2.0), (0.35, 0.5, 0.65), 2)
+    assert cells == [(0.0, 0.35), (0.0, 0.5), (0.0, 0.65), (2.0, 0.35), (2.0, 0.5), (2.0, 0.65)]
+    assert vx.tolist() == [0.0] * 6 + [2.0] * 6 and z.tolist() == [0.35, 0.35, 0.5, 0.5, 0.65, 0.65] * 2
+
+    def metrics(vx_mean, apex_err, hop_hz, falls):
+        s = ev.summarize
+        return {
+            "mean_power_w": s([2.0]),
+            "vx_mean": s([vx_mean]),
+            "apex_height_error": s([apex_err]),
+            "hop_frequency_hz": s([hop_hz]),
+            "drift_per_5m": s([0.05]),
+            "falls": s(falls),
+        }
+
+    ok = eg.cell_summary(1.0, 0.5, metrics(1.09, 0.04, 2.0, [0, 0]))
+    assert ok["vx_abs_error"] == pytest.approx(0.09) and ok["ok"]
+    assert eg.cell_summary(2.0, 0.5, metrics(1.86, 0.04, 2.0, [0]))["vx_ok"]  # 0.15 allowed at 2 m/s
+    assert not eg.cell_summary(1.0, 0.5, metrics(0.86, 0.04, 2.0, [0]))["vx_ok"]
+    bad = eg.cell_summary(1.0, 0.5, metrics(1.0, None, 0.5, [1, 2]))
+    assert bad["falls"] == 3 and not (bad["apex_ok"] or bad["no_falls"] or bad["hops"] or bad["ok"])
+    table = eg.grid_table([ok, bad])
+    assert table.startswith("1 of 2 cells") and table.count("\n| 1 | 0.5 |") == 2
 
 
 def test_summary_is_mean_with_student_t_interval():
@@ -175,34 +256,69 @@ def hover_run(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def grid_run(tmp_path_factory):
+    """The hover baseline on a 2 x 2 command grid, 2 trials per cell: 8 envs in one rollout."""
+    out = tmp_path_factory.mktemp("eval_grid")
+    argv = ["--policy", "hover", "--grid", "--grid-speeds", "0", "1.5", "--grid-heights", "0.35", "0.6"]
+    assert ev.main([*argv, "--trials", "2", "--duration", "1.5", "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def step_run(tmp_path_factory):
+    """The hover baseline through a command step 0 -> 1 m/s at 0.5 s, 2 envs."""
+    out = tmp_path_factory.mktemp("eval_step")
+    argv = ["--policy", "hover", "--step", "0", "1", "--step-time", "0.5", "--num-envs", "2", "--duration", "2"]
+    assert ev.main([*argv, "--out", str(out), "--no-progress"]) == 0
+    return out
+
+
 def _metrics(out: Path) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
-@pytest.mark.parametrize("run", ["zero_run", "hover_run"])
+DOCS = (Path(__file__).resolve().parent.parent / "docs" / "EVALUATION.md").read_text()
+PAPER_FIGURES = [ev.FIGURES[k] for k in ("kinematics", "vertical_phase", "power", "efficiency_map", "pitch_phase")]
+RUN_FIGURES = {
+    "zero_run": PAPER_FIGURES,
+    "hover_run": [*PAPER_FIGURES, ev.FIGURES["tracking"]],
+    "grid_run": [ev.FIGURES["grid"]],
+    "step_run": [*PAPER_FIGURES, ev.FIGURES["step"]],
+}
+
+
+def _assert_png_not_blank(path: Path) -> None:
+    import matplotlib.image
+
+    assert path.read_bytes()[:8] == PNG_MAGIC, path
+    pixels = matplotlib.image.imread(path)[..., :3]
+    colours = np.unique(np.round(pixels[::4, ::4] * 255).astype(np.int32) @ [65536, 256, 1])
+    assert pixels.std() > 0.05 and len(colours) > 50, path
+
+
+@pytest.mark.parametrize("run", list(RUN_FIGURES))
 def test_metrics_have_the_documented_keys_and_every_figure(run, request):
     out = request.getfixturevalue(run)
     m = _metrics(out)
+    n = m["settings"]["num_envs"]
+    assert n == (8 if run == "grid_run" else 2)
     for key in ev.SCALAR_METRICS:
         s = m[key]
-        assert set(s) == {"mean", "ci95", "std", "n", "per_env"} and len(s["per_env"]) == 2, key
+        assert set(s) == {"mean", "ci95", "std", "n", "per_env"} and len(s["per_env"]) == n, key
         for v in [s["mean"], *s["ci95"], *s["per_env"]]:
             assert v is None or math.isfinite(v), key
     for key in ALWAYS_DEFINED:
-        assert m[key]["n"] == 2 and all(math.isfinite(v) for v in m[key]["per_env"]), key
+        assert m[key]["n"] == n and all(math.isfinite(v) for v in m[key]["per_env"]), key
     for key in ev.EVENT_LISTS:
-        assert len(m[key]) == 2 and all(isinstance(x, list) for x in m[key]), key
-    documented = (Path(__file__).resolve().parent.parent / "docs" / "EVALUATION.md").read_text()
+        assert len(m[key]) == n and all(isinstance(x, list) for x in m[key]), key
     for key in m:
-        assert f"`{key}`" in documented, f"metrics.json key {key} is not in docs/EVALUATION.md"
-    figures = [ev.FIGURES[k] for k in ("kinematics", "vertical_phase", "power", "efficiency_map", "pitch_phase")]
-    if run == "hover_run":
-        figures.append(ev.FIGURES["tracking"])
-    assert sorted(m["figures"]) == sorted(figures)
-    for name in figures:
-        assert (out / name).read_bytes()[:8] == PNG_MAGIC, name
+        assert f"`{key}`" in DOCS, f"metrics.json key {key} is not in docs/EVALUATION.md"
+    assert sorted(m["figures"]) == sorted(RUN_FIGURES[run])
+    for name in RUN_FIGURES[run]:
+        _assert_png_not_blank(out / name)
     traj = ev.Trajectory.load(out / "trajectory.npz")
-    assert traj.num_envs == 2 and traj.pos_w.shape[0] == traj.num_steps + 1
+    assert traj.num_envs == n and traj.pos_w.shape[0] == traj.num_steps + 1
 
 
 def test_hover_holds_altitude_and_draws_hover_power(hover_run):
@@ -220,6 +336,54 @@ def test_hover_holds_altitude_and_draws_hover_power(hover_run):
     # It does fly forward: past the transient the speed is near each env's command.
     assert m["sweep"]["0.5"]["vx_mean"]["mean"] == pytest.approx(0.5, abs=0.2)
     assert m["sweep"]["1.5"]["vx_mean"]["mean"] > 0.8
+
+
+def test_grid_runs_every_cell_with_its_command(grid_run):
+    m = _metrics(grid_run)
+    cells = [(0.0, 0.35), (0.0, 0.6), (1.5, 0.35), (1.5, 0.6)]
+    assert m["command"] == {"vx": None, "z": None}
+    assert m["grid"]["speeds"] == [0.0, 1.5] and m["grid"]["heights"] == [0.35, 0.6] and m["grid"]["trials"] == 2
+    assert [(c["vx_cmd"], c["z_tgt"]) for c in m["grid"]["cells"]] == cells
+    assert [(c["vx_cmd"], c["z_tgt"]) for c in m["grid_summary"]["cells"]] == cells
+    # Cell c owns envs 2c, 2c + 1: their pinned commands are the cell's, all the rollout long.
+    traj = ev.Trajectory.load(grid_run / "trajectory.npz")
+    for c, (v, z) in enumerate(cells):
+        assert np.all(traj.v_x_cmd[:, 2 * c : 2 * c + 2] == v) and np.allclose(traj.z_tgt[:, 2 * c : 2 * c + 2], z)
+        assert m["grid"]["cells"][c]["metrics"]["vx_mean"]["per_env"] == m["vx_mean"]["per_env"][2 * c : 2 * c + 2]
+    # ... and the hover controller follows them: faster at 1.5 m/s, higher at 0.6 m.
+    vx = {(c["vx_cmd"], c["z_tgt"]): c["vx_mean"] for c in m["grid_summary"]["cells"]}
+    z = {(c["vx_cmd"], c["z_tgt"]): c["metrics"]["z_mean"]["mean"] for c in m["grid"]["cells"]}
+    for h in (0.35, 0.6):
+        assert vx[(1.5, h)] > vx[(0.0, h)] + 0.3
+    for v in (0.0, 1.5):
+        assert z[(v, 0.6)] > z[(v, 0.35)] + 0.1
+    assert m["grid_summary"]["targets"] == eg.grid_targets()
+    for c in m["grid_summary"]["cells"]:
+        assert c["vx_abs_error"] == pytest.approx(abs(c["vx_mean"] - c["vx_cmd"]))
+        assert c["vx_ok"] == (c["vx_abs_error"] <= 0.1) and c["no_falls"] == (c["falls"] == 0)
+        assert not c["apex_ok"] and not c["hops"] and not c["ok"]  # hovering: no apex, no hop
+    assert m["grid_cells_met"] == 0
+    table = (grid_run / "grid.md").read_text()
+    assert "0 of 4 cells meet all four targets" in table
+    rows = [line.split(" | ")[:2] for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert rows == [[f"| {v:g}", f"{h:g}"] for v, h in cells]
+
+
+def test_step_switches_the_command_at_the_step_time(step_run):
+    m = _metrics(step_run)
+    traj = ev.Trajectory.load(step_run / "trajectory.npz")
+    k = 50  # 0.5 s at the 100 Hz control rate
+    assert np.all(traj.v_x_cmd[:k] == 0.0) and np.all(traj.v_x_cmd[k:] == 1.0)
+    st = m["step"]
+    assert (st["v0"], st["v1"], st["t_step"], st["window_s"], st["tolerance_m_s"]) == (0.0, 1.0, 0.5, 0.5, 0.1)
+    assert m["command"] == {"vx": 1.0, "z": 0.4} and m["settings"]["steady_window_s"] == [0.5, 2.0]
+    assert len(st["settled"]) == 2 and st["settle_time_s"]["n"] == sum(st["settled"])
+    for settled, s in zip(st["settled"], st["settle_time_s"]["per_env"], strict=True):
+        assert settled == (s is not None) and (s is None or 0.0 <= s <= 1.0)
+    # The hover controller answers the step: it speeds up after it, having held ~0 before.
+    vx = traj.lin_vel_w[:, :, 0]
+    assert np.all(np.abs(vx[k]) < 0.3) and np.all(vx[-1] > vx[k] + 0.3)
+    assert m["vx_rms_error"]["mean"] > 0.1  # the steady window holds the step response
 
 
 def test_zero_policy_is_passive(zero_run):
@@ -338,6 +502,31 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     _fails(["--compare", str(tmp_path / "nope.pt")], capsys, "checkpoint not found")
 
 
+def test_bad_grid_and_step_input_is_one_line_and_exit_2(tmp_path, capsys):
+    hover = ["--policy", "hover"]
+    _fails([*hover, "--grid", "--sweep"], capsys, "--sweep and --grid cannot be combined")
+    _fails([*hover, "--grid", "--step", "0", "1"], capsys, "--grid and --step cannot be combined")
+    _fails(["--compare", "hover", "zero", "--grid"], capsys, "--grid and --compare cannot be combined")
+    _fails(["--compare", "hover", "zero", "--step", "0", "1"], capsys, "--step and --compare cannot be combined")
+    _fails([*hover, "--grid-speeds", "1"], capsys, "--grid-speeds needs --grid")
+    _fails([*hover, "--step-time", "1"], capsys, "--step-time needs --step")
+    _fails([*hover, "--grid", "--grid-speeds", "1", "nan"], capsys, "--grid-speeds must be finite")
+    _fails([*hover, "--grid", "--grid-heights", "inf"], capsys, "--grid-heights must be finite")
+    _fails([*hover, "--grid", "--grid-heights", "0.4", "0.4"], capsys, "has a value twice")
+    _fails([*hover, "--grid", "--vx", "1"], capsys, "do not apply to --grid")
+    _fails([*hover, "--step", "0", "1", "--vx", "1"], capsys, "--vx does not apply to --step")
+    _fails([*hover, "--step", "nan", "1"], capsys, "two finite speeds")
+    _fails([*hover, "--step", "0", "1", "--step-time", "0"], capsys, "--step-time must be in (0, --duration 10)")
+    _fails([*hover, "--step", "0", "1", "--duration", "2", "--step-time", "2"], capsys, "must be in (0, --duration 2)")
+    ck = _fake_checkpoint(tmp_path / "c")
+    _fails(["--checkpoint", str(ck), "--grid", "--grid-speeds", "1", "3"], capsys, "grid speed 3 is outside")
+    _fails(["--checkpoint", str(ck), "--grid", "--grid-heights", "0.9"], capsys, "grid height 0.9 is outside")
+    _fails(["--checkpoint", str(ck), "--step", "0", "2.5"], capsys, "--step speed 2.5 is outside")
+    for empty in ({"grid_speeds": ()}, {"grid_heights": ()}):
+        with pytest.raises(ev.EvalError, match="needs at least one value"):
+            ev.check_args(ev.EvalArgs(policy="hover", grid=True, **empty))
+
+
 def test_env_config_comes_from_the_run_with_this_checkouts_asset():
     import tasks
     from hopnewton import DEFAULT_ASSET
@@ -352,3 +541,5 @@ def test_env_config_comes_from_the_run_with_this_checkouts_asset():
     assert out.sim.asset == DEFAULT_ASSET and out.motor.tau_s == 0.03
     assert (out.num_envs, out.vx_cmd_range, out.z_tgt_range) == (4, (1.0, 1.0), (0.5, 0.5))
     assert not out.randomization.enabled and out.init_vx_fraction == (0.0, 0.0) and out.episode_length_s > 3.0
+    grid = ev.build_env_config(source, ev.EvalArgs(policy="hover", grid=True), 8, (0.0, 1.5), (0.35, 0.6))
+    assert (grid.vx_cmd_range, grid.z_tgt_range) == ((0.0, 1.5), (0.35, 0.6))  # every cell's command is inside

@@ -1,0 +1,56 @@
+"""The committed models are what the README's command makes: each saved config equals its task's defaults."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+import tasks
+from hopnewton import REPO_ROOT
+from hopnewton.config import to_jsonable
+from hopnewton.train import build_configs, parse_args
+
+MODELS = REPO_ROOT / "models"
+
+
+def _model_dir(task: str) -> Path:
+    d = MODELS / task
+    if not d.is_dir():
+        pytest.fail(f"models/{task}/ is missing: run python scripts/reproduce.py --update-repo on a GPU")
+    return d
+
+
+def _without_asset_path(env: dict) -> dict:
+    """The asset is recorded as an absolute path of the checkout that trained; compare its file name."""
+    env = json.loads(json.dumps(env))
+    env["sim"]["asset"] = Path(env["sim"]["asset"]).name
+    return env
+
+
+@pytest.mark.parametrize("task", tasks.TASKS)
+def test_committed_model_config_equals_task_defaults(task):
+    d = _model_dir(task)
+    saved = json.loads((d / "config.json").read_text())
+    record = json.loads((d / "record.json").read_text())
+    # what `python scripts/train.py --task TASK` builds on the device the model was trained on
+    env_cfg, ppo_cfg = build_configs(parse_args(["--task", task, "--device", record["device"]]))
+    assert saved["task"] == task and saved["resume"] is None
+    assert saved["max_iterations"] == tasks.budget(task).max_iterations
+    assert _without_asset_path(saved["env"]) == _without_asset_path(to_jsonable(env_cfg))
+    assert saved["ppo"] == to_jsonable(ppo_cfg)
+    assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]
+    assert not [a for a in record["command"].split()[4:] if "=" in a or a in ("--resume", "--max-iterations")]
+
+
+@pytest.mark.parametrize("task", tasks.TASKS)
+def test_committed_model_has_one_checkpoint_and_its_export(task):
+    d = _model_dir(task)
+    record = json.loads((d / "record.json").read_text())
+    steps_per_env = json.loads((d / "config.json").read_text())["ppo"]["num_steps_per_env"]
+    (ckpt,) = d.glob("model_*.pt")
+    assert int(ckpt.stem.split("_")[1]) == record["iterations"] - 1  # rsl-rl numbers iterations from 0
+    assert record["env_steps"] == record["iterations"] * record["num_envs"] * steps_per_env
+    for name in ("policy.pt", "policy.onnx", "metadata.json"):
+        assert (d / "exported" / name).is_file(), name
+    for key in ("seed", "commit", "device_name", "wall_clock_s", "versions"):
+        assert record[key] not in (None, "", "unknown"), key

@@ -1,0 +1,67 @@
+"""scripts/reproduce.py --quick: the whole results pipeline (train every task side by side, evaluate, report)."""
+
+import json
+import tarfile
+
+import pytest
+
+import tasks
+from hopnewton.reproduce import main, parse_args
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "run"
+    assert main(["--quick", "--out", str(out)]) == 0
+    return out
+
+
+def test_quick_trains_and_evaluates_every_task(quick_run):
+    for task in tasks.TASKS:
+        status = json.loads((quick_run / "tasks" / task / "status.json").read_text())
+        assert status["stage"] == "done", task
+        assert all(e["rc"] == 0 for e in status["evaluations"].values()), (task, status["evaluations"])
+        record = json.loads((quick_run / "models" / task / "record.json").read_text())
+        assert record["command"].startswith(f"python scripts/train.py --task {task} ")
+        assert record["device"] == "cpu" and record["iterations"] == 1
+    fwd = json.loads((quick_run / "tasks" / "hop_forward" / "status.json").read_text())["evaluations"]
+    assert {"headline", "grid", "step", "sweep", "hover"} <= fwd.keys()
+
+
+def test_quick_writes_results_page_figures_and_one_archive(quick_run):
+    page = (quick_run / "RESULTS.md").read_text()
+    assert "(--quick: toy sizes, not results)" in page
+    for section in ("## Training", "## Headline", "## The command grid", "## Ablations", "## Against the targets"):
+        assert section in page, section
+    figures = quick_run / "figures" / "results"
+    for name in ("training_wallclock.png", "grid.png", "step.png", "power_comparison.png", "kinematics.png"):
+        assert (figures / name).stat().st_size > 10_000, name
+    with tarfile.open(quick_run / "reproduce.tar.gz") as tar:
+        names = tar.getnames()
+    assert f"{quick_run.name}/RESULTS.md" in names
+    assert not [n for n in names if n.endswith("trajectory.npz")]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--quick", "--update-repo"], "never replace"),
+        (["--tasks", "hop_sideways"], "unknown task"),
+        (["--time-limit-s", "nan"], "positive finite"),
+        (["--report-only"], "needs --out"),
+    ],
+)
+def test_bad_input_is_one_line(argv, message, capsys, tmp_path):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_existing_output_is_refused(tmp_path):
+    (tmp_path / "keep.txt").write_text("mine")
+    assert main(["--quick", "--out", str(tmp_path)]) == 2
+    assert (tmp_path / "keep.txt").read_text() == "mine"
+
+
+def test_quick_defaults_to_cpu(tmp_path):
+    assert parse_args(["--quick", "--out", str(tmp_path / "new")]).device == "cpu"
