@@ -56,11 +56,12 @@ class RewardConfig:
     w_eff: float = 0.3
     """Wasted-power penalty weight [1/W]; the paper's w_cost is 0.1 (Table II). At 0.1, hovering at z_tgt costs
     0.71 per step against the manifold's 6 and is as good as hopping (docs/TRAINING.md)."""
-    w_vel_track: float = 6.0
-    """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight); as large as
-    w_manifold, since at 3 the efficiency penalty won and the policy saturated near 1.3 m/s (docs/TRAINING.md)."""
-    sigma_v: float = 0.35
-    """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.35 m/s error."""
+    w_vel_track: float = 3.0
+    """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
+    w_manifold. At 6 (with sigma_v = 0.35) the smooth velocity of flight out-earned hopping, whose v_x dips in
+    every stance: hop_forward flew at 13.9 W after 24M env-steps (docs/TRAINING.md)."""
+    sigma_v: float = 0.5
+    """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.5 m/s error."""
     w_lat_vel: float = 1.0
     """Lateral velocity penalty [s^2/m^2]: -0.25 at 0.5 m/s sideways drift."""
     w_heading: float = 1.0

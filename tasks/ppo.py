@@ -15,11 +15,11 @@ def _models(init_std: float) -> dict:
 
 
 def default_budget():
-    """Every task's budget: 300 iterations of 4096 envs x 24 steps = 29.5M env-steps on one GPU, about 4 minutes
-    with all five tasks side by side on one H100 (docs/TRAINING.md); 64 envs on a CPU."""
+    """Every task's budget: 280 iterations of 4096 envs x 24 steps = 27.5M env-steps on one GPU, about 5 minutes
+    with all five tasks side by side on one H200 (docs/TRAINING.md); 64 envs on a CPU."""
     from tasks import TrainBudget
 
-    return TrainBudget(max_iterations=300)
+    return TrainBudget(max_iterations=280)
 
 
 def default_ppo() -> dict:
