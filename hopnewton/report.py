@@ -175,11 +175,13 @@ def _copy_figure(src: Path, dest_dir: Path, name: str) -> str | None:
 
 
 def _eval_cmd(run: Run, name: str) -> str:
+    """The evaluate.py command of evaluation ``name``, on the committed checkpoint and the device it ran on."""
     from hopnewton.reproduce import FULL, evaluations
 
     args = evaluations(run.task, FULL, Path(run.model_path()))[name]
     args = [a for a in args if a != "--no-progress"]
-    return "python scripts/evaluate.py " + " ".join(args)
+    device = (_load(run.dir.parent.parent / "reproduce.json") or {}).get("device", "cpu")
+    return "python scripts/evaluate.py " + " ".join([*args, "--device", device])
 
 
 def training_table(runs: dict[str, Run]) -> list[str]:
@@ -200,12 +202,12 @@ def training_table(runs: dict[str, Run]) -> list[str]:
     return lines
 
 
-def headline_table(m: dict | None) -> list[str]:
+def headline_table(m: dict | None, paper_power: str = f"{PAPER['power_w']}") -> list[str]:
     p_flight, p_stance = _mean(m, "mean_power_flight_w"), _mean(m, "mean_power_stance_w")
     return [
         "| | paper (MuJoCo + SB3) | hopnewton, mean [95 % CI over envs] |",
         "|---|---|---|",
-        f"| mean electrical power [W] | {PAPER['power_w']} | **{_ci(m, 'mean_power_w')}** |",
+        f"| mean electrical power [W] | {paper_power} | **{_ci(m, 'mean_power_w')}** |",
         f"| power in flight / in stance [W] | pulsed into stance (Fig. 5) | {_fmt(p_flight)} / {_fmt(p_stance)} |",
         f"| forward velocity [m/s] (cmd 1.5) | converges to 1.5 (Fig. 3) | {_ci(m, 'vx_mean')} |",
         f"| apex height [m] (target 0.4) | ~0.05 below the target | {_ci(m, 'apex_height_mean', 3)} |",
@@ -475,15 +477,23 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
             "",
             f"`{_eval_cmd(ip, 'headline')}`",
             "",
-            *headline_table(ip.eval("headline"))[:2],
-            *[row for row in headline_table(ip.eval("headline"))[2:] if "forward velocity" not in row],
+            *[
+                row
+                for row in headline_table(ip.eval("headline"), "- (its 3.32 W is at 1.5 m/s)")
+                if "forward velocity" not in row
+            ],
             "",
             f"Heights (`{_eval_cmd(ip, 'grid')}`):",
             "",
             *grid_table(ip.eval("grid")),
             "",
         ]
-    lines += ["## Against the targets", "", *targets(runs), ""]
+    target_rows = targets(runs)
+    lines += ["## Against the targets", "", *target_rows, ""]
+    met = sum(row.endswith("| met |") for row in target_rows)
+    judged = sum(row.endswith(("| met |", "| **not met** |")) for row in target_rows)
+    intro_end = lines.index("## Training")
+    lines[intro_end:intro_end] = [f"**Targets met: {met} of {judged}** (table at the end).", ""]
     path = out / "RESULTS.md"
     path.write_text("\n".join(lines))
     return path

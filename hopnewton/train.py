@@ -323,8 +323,11 @@ def export_checkpoint(checkpoint: Path, out_dir: Path | None = None) -> dict[str
 
 
 def git_commit() -> str:
-    """HEAD of the checkout (with ``-dirty`` when it has uncommitted changes), else $HOPNEWTON_COMMIT, else unknown.
-    A GPU host gets a copy of the working tree without .git: the caller passes the commit in the variable."""
+    """$HOPNEWTON_COMMIT when set, else HEAD of the checkout (with ``-dirty`` for uncommitted changes), else unknown.
+    A GPU host gets a copy of the working tree whose .git (if any) is not this checkout's: the caller names the
+    commit in the variable (seen: the copy's own .git reported the session's first commit)."""
+    if os.environ.get("HOPNEWTON_COMMIT"):
+        return os.environ["HOPNEWTON_COMMIT"]
     try:
         head = subprocess.run(
             ["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
@@ -337,7 +340,7 @@ def git_commit() -> str:
         ).stdout.strip()
         return head + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("HOPNEWTON_COMMIT", "unknown")
+        return "unknown"
 
 
 def device_name(device: str) -> str:
