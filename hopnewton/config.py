@@ -17,10 +17,19 @@ class OverrideError(ValueError):
     pass
 
 
+class _NonFinite(ast.NodeTransformer):
+    """``inf`` and ``nan`` as the floats they name, so that such a value reaches the config's range checks."""
+
+    def visit_Name(self, node: ast.Name) -> ast.AST:
+        if node.id in ("inf", "nan"):
+            return ast.copy_location(ast.Constant(float(node.id)), node)
+        return node
+
+
 def _parse_value(text: str) -> Any:
     try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+        return ast.literal_eval(_NonFinite().visit(ast.parse(text.strip(), mode="eval")))
+    except (ValueError, SyntaxError, TypeError):
         return text  # a bare string, e.g. ppo.algorithm.schedule=fixed
 
 
@@ -116,6 +125,11 @@ def run_env_config(task: str, run_env: dict | None):
     if run_env:
         env_cfg = from_jsonable(env_cfg, run_env)
     asset = Path(env_cfg.sim.asset)
+    if not asset.is_absolute():  # stored relative to the project (hopnewton.train.portable_path)
+        from hopnewton import REPO_ROOT
+
+        asset = REPO_ROOT / asset
+        env_cfg = dataclasses.replace(env_cfg, sim=dataclasses.replace(env_cfg.sim, asset=asset))
     if not asset.is_file() and asset.name == DEFAULT_ASSET.name and DEFAULT_ASSET.is_file():
         print(f"note: {asset} not found; using {DEFAULT_ASSET}", file=sys.stderr)
         env_cfg = dataclasses.replace(env_cfg, sim=dataclasses.replace(env_cfg.sim, asset=DEFAULT_ASSET))

@@ -84,7 +84,7 @@ class Run:
         return self.dir / "eval" / name
 
     def checkpoint(self) -> Path | None:
-        from hopnewton.reproduce import final_checkpoint
+        from hopnewton.train import final_checkpoint
 
         return final_checkpoint(self.run_dir) if self.run_dir else None
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.train import final_checkpoint
 
 HEADLINE = {"hop_in_place": (0.0, 0.4)}
 """(v_x,cmd, z_tgt) of each task's headline evaluation; every other task: the paper's 1.5 m/s and 0.4 m."""
@@ -106,14 +107,6 @@ def evaluations(task: str, size: Size, checkpoint: Path) -> dict[str, list[str]]
 
 
 # ------------------------------------------------------------------------------------------------ worker
-
-
-def final_checkpoint(run_dir: Path) -> Path:
-    """The last ``model_<it>.pt`` of a run directory."""
-    ckpts = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
-    if not ckpts:
-        raise ReproduceError(f"no checkpoint in {run_dir}")
-    return ckpts[-1]
 
 
 def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None) -> None:

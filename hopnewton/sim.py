@@ -16,6 +16,7 @@ Per-env readouts (device arrays, length ``num_envs``):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,12 +50,13 @@ class SimConfig:
     """Extra keyword arguments for ``SolverMuJoCo`` (iterations, ls_iterations, cone, integrator, ...)."""
 
     def __post_init__(self):
-        if self.physics_dt_s <= 0:
-            raise ValueError(f"physics_dt_s must be positive, got {self.physics_dt_s}")
+        # a physics step beyond 50 ms is no longer a simulation of this hopper (its stance lasts ~0.1 s)
+        if not 0.0 < self.physics_dt_s <= 0.05:
+            raise ValueError(f"physics_dt_s must be in (0, 0.05] s, got {self.physics_dt_s}")
         if self.substeps <= 0 or self.substeps % 2:
             raise ValueError(f"substeps must be a positive even number, got {self.substeps}")
-        if not 0.0 <= self.contact_on_m <= self.contact_off_m:
-            raise ValueError("need 0 <= contact_on_m <= contact_off_m")
+        if not (math.isfinite(self.contact_off_m) and 0.0 <= self.contact_on_m <= self.contact_off_m):
+            raise ValueError("need 0 <= contact_on_m <= contact_off_m, both finite")
 
     @property
     def control_dt_s(self) -> float:

@@ -14,6 +14,7 @@ import argparse
 import contextlib
 import io
 import json
+import math
 import os
 import platform
 import subprocess
@@ -46,6 +47,7 @@ class TrainArgs:
     ppo_preset: str = "task"
     reward_preset: str = "task"
     argv: tuple[str, ...] = ()
+    final_eval: bool = True
 
 
 class _TimeUp(Exception):
@@ -83,6 +85,12 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         help="task: the task's reward (the recipe); paper: the paper's reward as written (RewardConfig.paper), "
         "with the task's ablation applied on top",
     )
+    p.add_argument(
+        "--no-final-eval",
+        dest="final_eval",
+        action="store_false",
+        help="skip the short evaluation of the final policy and its summary line",
+    )
     p.add_argument("overrides", nargs="*", metavar="key=value")
     a = p.parse_intermixed_args(argv)
     return TrainArgs(
@@ -100,6 +108,7 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         a.ppo_preset,
         a.reward_preset,
         tuple(argv if argv is not None else sys.argv[1:]),
+        a.final_eval,
     )
 
 
@@ -130,6 +139,10 @@ def build_configs(args: TrainArgs):
         raise TrainError(f"--num-envs must be positive, got {args.num_envs}")
     if args.max_iterations is not None and args.max_iterations <= 0:
         raise TrainError(f"--max-iterations must be positive, got {args.max_iterations}")
+    if not 0 <= args.seed < 2**31:
+        raise TrainError(f"--seed must be in [0, 2^31), got {args.seed}")
+    if args.time_limit_s is not None and not (0 < args.time_limit_s < math.inf):
+        raise TrainError(f"--time-limit-s must be a positive finite number of seconds, got {args.time_limit_s}")
     env_cfg.num_envs = args.num_envs or (budget.cpu_num_envs if device == "cpu" else budget.cuda_num_envs)
     if args.ppo_preset == "paper":
         from tasks.ppo import paper_ppo
@@ -146,7 +159,97 @@ def build_configs(args: TrainArgs):
             apply_override(root, item)
         except OverrideError as exc:
             raise TrainError(str(exc)) from None
+    check_ppo(root["ppo"], root["env"].num_envs)
     return root["env"], root["ppo"]
+
+
+# (key path, lower bound, bound included, upper bound, bound included) of every number PPO takes.
+_PPO_RANGES = (
+    (("num_steps_per_env",), 1, True, math.inf, False),
+    (("save_interval",), 1, True, math.inf, False),
+    (("algorithm", "learning_rate"), 0.0, False, math.inf, False),
+    (("algorithm", "desired_kl"), 0.0, False, math.inf, False),
+    (("algorithm", "num_learning_epochs"), 1, True, math.inf, False),
+    (("algorithm", "num_mini_batches"), 1, True, math.inf, False),
+    (("algorithm", "clip_param"), 0.0, False, math.inf, False),
+    (("algorithm", "value_loss_coef"), 0.0, True, math.inf, False),
+    (("algorithm", "entropy_coef"), 0.0, True, math.inf, False),
+    (("algorithm", "gamma"), 0.0, False, 1.0, True),
+    (("algorithm", "lam"), 0.0, True, 1.0, True),
+    (("algorithm", "max_grad_norm"), 0.0, False, math.inf, False),
+    (("actor", "distribution_cfg", "init_std"), 0.0, False, math.inf, False),
+)
+
+
+def check_ppo(ppo: dict, num_envs: int) -> None:
+    """Every number of the PPO config finite and in its range, and the minibatches no larger than the batch."""
+    for path, lo, lo_in, hi, hi_in in _PPO_RANGES:
+        node = ppo
+        for key in path:
+            node = node.get(key) if isinstance(node, dict) else None
+        if node is None:
+            continue
+        name = "ppo." + ".".join(path)
+        ok = isinstance(node, int | float) and not isinstance(node, bool) and math.isfinite(node)
+        ok = ok and (node >= lo if lo_in else node > lo) and (node <= hi if hi_in else node < hi)
+        if not ok:
+            left, right = "[" if lo_in else "(", "]" if hi_in else ")"
+            raise TrainError(f"{name} must be a finite number in {left}{lo}, {hi}{right}, got {node!r}")
+    for key in ("num_steps_per_env", "save_interval"):
+        if not isinstance(ppo[key], int):
+            raise TrainError(f"ppo.{key} must be an integer, got {ppo[key]!r}")
+    batch = num_envs * ppo["num_steps_per_env"]
+    if ppo["algorithm"]["num_mini_batches"] > batch:
+        raise TrainError(
+            f"ppo.algorithm.num_mini_batches = {ppo['algorithm']['num_mini_batches']} exceeds the batch of "
+            f"{batch} samples (num_envs x num_steps_per_env)"
+        )
+
+
+def check_device(device: str) -> None:
+    """``cpu`` or an existing ``cuda:K`` that both torch and Warp see; else TrainError."""
+    import re
+
+    if device == "cpu":
+        return
+    m = re.fullmatch(r"cuda:(\d+)", device)
+    if not m:
+        raise TrainError(f"unknown device '{device}': use cpu or cuda:K")
+    import torch
+    import warp as wp
+
+    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if not wp.is_cuda_available() or int(m.group(1)) >= count:
+        raise TrainError(f"device {device} is not available here ({count} CUDA device(s) seen by torch): use cpu")
+
+
+def make_log_dir(root: Path, task: str, run_name: str) -> Path:
+    """``root/task/<time>_<run_name>``, made now; a second run in the same second gets ``_2``, ``_3``, ..."""
+    stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
+    parent = root / task
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TrainError(f"cannot make the log directory {parent}: {exc.strerror or exc}") from None
+    if not os.access(parent, os.W_OK):
+        raise TrainError(f"log directory {parent} is not writable")
+    for k in range(1, 1000):
+        log_dir = parent / (f"{stamp}_{run_name}" if k == 1 else f"{stamp}_{run_name}_{k}")
+        try:
+            log_dir.mkdir()
+            return log_dir
+        except FileExistsError:
+            continue
+    raise TrainError(f"cannot find a free run directory name under {parent}")
+
+
+def check_log_root(root: Path) -> None:
+    """The log root can be made and written (checked before the env is built; nothing is made here)."""
+    probe = root
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK):
+        raise TrainError(f"cannot make the log directory {root}: {probe} is not a writable directory")
 
 
 def max_iterations(args: TrainArgs) -> int:
@@ -190,8 +293,11 @@ def check_checkpoint(path: str) -> dict:
 class ProgressPrinter:
     """Replaces rsl-rl's multi-line console block with one line per iteration."""
 
-    def __init__(self, runner, total_iterations: int, num_envs: int, steps_per_env: int, time_limit_s=None):
+    def __init__(
+        self, runner, total_iterations: int, num_envs: int, steps_per_env: int, time_limit_s=None, start: int = 0
+    ):
         self.runner = runner
+        self.start = start
         self.time_limit_s = time_limit_s
         self.total = total_iterations
         self.samples = num_envs * steps_per_env
@@ -246,7 +352,7 @@ class ProgressPrinter:
             return "-" if v is None else format(v, f)
 
         print(
-            f"it {it + 1:>5}/{self.total} | {self.samples / (collect_time + learn_time):>8.0f} steps/s "
+            f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} steps/s "
             f"(learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
             f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | "
             f"vx err {fmt(vx_err, '.2f')} m/s | apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | "
@@ -378,8 +484,11 @@ def run_record(args: TrainArgs, env_cfg, ppo_cfg, printer: ProgressPrinter, iter
 
 
 def train(args: TrainArgs) -> Path | None:
+    """One training run. Everything that can be checked is checked before the run directory is made."""
     env_cfg, ppo_cfg = build_configs(args)
     iterations = max_iterations(args)
+    check_device(env_cfg.device)
+    check_log_root(args.log_root)
     if args.resume:
         check_checkpoint(args.resume)
     from hopnewton.model import read_asset
@@ -395,25 +504,34 @@ def train(args: TrainArgs) -> Path | None:
     t_start = time.time()
     torch.manual_seed(ppo_cfg["seed"])
     rank = int(os.environ.get("RANK", "0"))
+    env = HopEnv(env_cfg)
+    if args.resume:  # a checkpoint of another shape fails here, before the run directory exists
+        with contextlib.redirect_stdout(io.StringIO()):
+            probe = OnPolicyRunner(env, ppo_cfg, None, device=env_cfg.device)
+        load_checkpoint(probe, args.resume, env_cfg.device)
     log_dir = None
     if rank == 0:
-        stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
-        log_dir = args.log_root / args.task / f"{stamp}_{args.run_name}"
-        log_dir.mkdir(parents=True, exist_ok=False)
+        log_dir = make_log_dir(args.log_root, args.task, args.run_name)
         config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
         config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
+        config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
         (log_dir / "config.json").write_text(json.dumps(config, indent=2))
-    env = HopEnv(env_cfg)
     runner = OnPolicyRunner(env, ppo_cfg, str(log_dir) if log_dir else None, device=env_cfg.device)
+    start = 0
     if args.resume:
-        runner.load(args.resume, map_location=env_cfg.device)
+        load_checkpoint(runner, args.resume, env_cfg.device)
+        # rsl-rl stores the index of the last finished iteration and would start again at it: continue after it
+        runner.current_learning_iteration += 1
+        start = runner.current_learning_iteration
     if log_dir:
         print(
             f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | {iterations} iterations "
             f"| logs {log_dir}",
             flush=True,
         )
-    printer = ProgressPrinter(runner, iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"], args.time_limit_s)
+    printer = ProgressPrinter(
+        runner, iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"], args.time_limit_s, start=start
+    )
     try:
         runner.learn(num_learning_iterations=iterations)
     except _TimeUp:
@@ -426,7 +544,82 @@ def train(args: TrainArgs) -> Path | None:
         record = run_record(args, env_cfg, ppo_cfg, printer, printer.done, time.time() - t_start)
         (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
+        if args.final_eval:
+            final_summary(log_dir, args.task, env_cfg)
     return log_dir
+
+
+def final_checkpoint(run_dir: Path) -> Path:
+    """The last ``model_<it>.pt`` of a run directory."""
+    ckpts = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
+    if not ckpts:
+        raise TrainError(f"no checkpoint in {run_dir}")
+    return ckpts[-1]
+
+
+def load_checkpoint(runner, path: str, device: str) -> None:
+    """``runner.load`` or TrainError when the checkpoint does not fit this task's networks."""
+    try:
+        runner.load(path, map_location=device)
+    except (RuntimeError, KeyError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise TrainError(f"checkpoint {path} does not fit this task's networks: {first}") from None
+
+
+def portable_path(path) -> str:
+    """``path`` relative to the project when it lies inside it (so another clone uses its own asset)."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(REPO_ROOT))
+    except ValueError:
+        return str(p)
+
+
+# The short evaluation at the end of every run: (v_x,cmd, z_tgt), envs, seconds.
+FINAL_EVAL_ENVS, FINAL_EVAL_S = 4, 5.0
+MIN_HOP_HZ = 1.0
+
+
+def final_summary(log_dir: Path, task: str, env_cfg) -> dict:
+    """Evaluate the run's final policy briefly (FINAL_EVAL_ENVS envs x FINAL_EVAL_S s on the training device) and
+    print one line: power, v_x against the command, apex error, hops per second, falls, whether it hops; then
+    the commands to evaluate and export it."""
+    from hopnewton import evaluate
+
+    vx = min(max(1.0, env_cfg.vx_cmd_range[0]), env_cfg.vx_cmd_range[1])
+    z = min(max(0.4, env_cfg.z_tgt_range[0]), env_cfg.z_tgt_range[1])
+    ckpt = final_checkpoint(log_dir)
+    out = log_dir / "final_eval"
+    argv = ["--checkpoint", str(ckpt), "--vx", f"{vx:g}", "--z", f"{z:g}", "--num-envs", str(FINAL_EVAL_ENVS)]
+    argv += ["--duration", f"{FINAL_EVAL_S:g}", "--device", env_cfg.device, "--no-figures", "--no-progress"]
+    with contextlib.redirect_stdout(io.StringIO()):
+        metrics = evaluate.evaluate(evaluate.parse_args([*argv, "--out", str(out)]))
+    metrics.pop("_trajectory", None)
+    (out / "trajectory.npz").unlink(missing_ok=True)
+
+    def mean(key):
+        return metrics[key]["mean"]
+
+    def fmt(v, f):
+        return "-" if v is None else format(v, f)
+
+    falls = int(sum(metrics["falls"]["per_env"]))
+    hz = mean("hop_frequency_hz") or 0.0
+    hops = hz >= MIN_HOP_HZ and falls == 0
+    print(
+        f"[hopnewton] final policy, {FINAL_EVAL_ENVS} envs x {FINAL_EVAL_S:g} s at v_x,cmd {vx:g} m/s, z_tgt {z:g} m: "
+        f"power {fmt(mean('mean_power_w'), '.2f')} W | v_x {fmt(mean('vx_mean'), '.2f')} m/s (cmd {vx:g}) | "
+        f"apex error {fmt(mean('apex_height_error'), '.3f')} m | {hz:.2f} hops/s | falls {falls} | "
+        + ("it hops" if hops else f"it does NOT hop (needs >= {MIN_HOP_HZ:g} hops/s and no falls)"),
+        flush=True,
+    )
+    print(
+        f"[hopnewton] evaluate: python scripts/evaluate.py --checkpoint {ckpt} --vx {vx:g} --z {z:g} --num-envs 16\n"
+        f"[hopnewton] USD:      python scripts/export_usd.py --checkpoint {ckpt} --out {log_dir / 'hop.usda'}\n"
+        f"[hopnewton] export:   {log_dir / 'exported'} (TorchScript, ONNX); python scripts/export_policy.py {ckpt}",
+        flush=True,
+    )
+    return {"hops": hops, "metrics": metrics}
 
 
 def main(argv: list[str] | None = None) -> int:

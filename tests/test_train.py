@@ -12,7 +12,7 @@ from hopnewton.train import main
 def _run(tmp_path: Path, *extra: str) -> Path:
     root = tmp_path / "logs"
     before = set(root.glob("hop_forward/*")) if root.exists() else set()
-    args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "2", "--device", "cpu"]
+    args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "2", "--device", "cpu", "--no-final-eval"]
     assert main([*args, "--log-root", str(root), *extra]) == 0
     (run,) = set(root.glob("hop_forward/*")) - before
     return run
@@ -60,13 +60,15 @@ def test_exported_policy_equals_live_policy(first_run):
     assert ((got >= 0) & (got <= 1)).all()
 
 
-def test_resume_continues_from_checkpoint(first_run, tmp_path):
+def test_resume_continues_after_the_checkpoint(first_run, tmp_path, capsys):
     run = _run(tmp_path, "--resume", str(first_run / "model_1.pt"))
     assert json.loads((run / "config.json").read_text())["resume"].endswith("model_1.pt")
-    # rsl-rl continues the iteration count of the checkpoint (iter 1) instead of restarting at 0.
-    final = torch.load(run / "model_2.pt", map_location="cpu", weights_only=False)
-    assert final["iter"] == 2
-    assert not (run / "model_0.pt").exists()
+    # the checkpoint finished iterations 0 and 1: the resumed run does 2 and 3, numbered and saved as such
+    assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_3.pt"]
+    final = torch.load(run / "model_3.pt", map_location="cpu", weights_only=False)
+    assert final["iter"] == 3
+    out = capsys.readouterr().out
+    assert "it     3/4 |" in out and "it     4/4 |" in out
 
 
 def test_same_seed_same_first_losses(first_run, tmp_path):
@@ -86,6 +88,17 @@ def test_same_seed_same_first_losses(first_run, tmp_path):
         (["--num-envs", "0"], "--num-envs must be positive"),
         (["--resume", "/nonexistent/model_9.pt"], "checkpoint not found"),
         (["env.sim.asset=/nonexistent/hopper.usda"], "hopper USD not found"),
+        (["--seed", "-1"], "--seed must be in [0, 2^31)"),
+        (["--device", "tpu"], "unknown device 'tpu'"),
+        (["--time-limit-s", "nan"], "--time-limit-s must be a positive finite"),
+        (["ppo.algorithm.learning_rate=-1e-3"], "ppo.algorithm.learning_rate must be a finite number in (0.0, inf)"),
+        (["ppo.num_steps_per_env=0"], "ppo.num_steps_per_env must be"),
+        (["ppo.algorithm.gamma=1.5"], "ppo.algorithm.gamma"),
+        (["ppo.algorithm.num_mini_batches=100000"], "exceeds the batch"),
+        (["ppo.actor.distribution_cfg.init_std=0.0"], "init_std"),
+        (["env.episode_length_s=inf"], "episode_length_s"),
+        (["env.sim.physics_dt_s=inf"], "physics_dt_s"),
+        (["env.vx_cmd_range=(0.0,inf)"], "vx_cmd_range"),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, capsys, args, message):
@@ -94,6 +107,59 @@ def test_bad_input_is_one_clear_line(tmp_path, capsys, args, message):
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
     assert not root.exists()
+
+
+def test_cuda_device_without_a_gpu_is_one_line(tmp_path, capsys):
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    root = tmp_path / "logs"
+    assert main(["--device", "cuda:0", "--log-root", str(root)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "device cuda:0 is not available here" in err and len(err.splitlines()) == 1
+    assert not root.exists()
+
+
+def test_log_root_that_cannot_be_made(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file, not a directory")
+    assert main(["--device", "cpu", "--log-root", str(blocker / "logs")]) == 2
+    assert "cannot make the log directory" in capsys.readouterr().err
+    assert blocker.read_text() == "a file, not a directory"
+
+
+def test_runs_started_in_the_same_second_get_their_own_directories(tmp_path):
+    from hopnewton.train import make_log_dir
+
+    dirs = {make_log_dir(tmp_path, "hop_forward", "run") for _ in range(3)}
+    assert len(dirs) == 3 and all(d.is_dir() for d in dirs)
+
+
+def test_resume_of_another_shape_is_refused_before_anything_is_written(tmp_path, capsys):
+    small = _run(tmp_path / "a", "ppo.actor.hidden_dims=[16,16]", "ppo.critic.hidden_dims=[16,16]")
+    root = tmp_path / "b"
+    args = ["--device", "cpu", "--num-envs", "8", "--log-root", str(root), "--resume", str(small / "model_1.pt")]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "does not fit this task's networks" in err and len(err.splitlines()) == 1
+    assert not root.exists()
+
+
+def test_asset_is_stored_relative_to_the_project(first_run):
+    assert json.loads((first_run / "config.json").read_text())["env"]["sim"]["asset"] == "usd/hopper.usda"
+
+
+def test_end_of_run_summary_names_its_evaluation(tmp_path, capsys):
+    """Every run ends with a short evaluation of its final policy and one summary line (issue 18)."""
+    root = tmp_path / "logs"
+    args = ["--task", "hop_forward", "--num-envs", "4", "--max-iterations", "1", "--device", "cpu"]
+    assert main([*args, "--log-root", str(root)]) == 0
+    out = capsys.readouterr().out
+    (line,) = [x for x in out.splitlines() if x.startswith("[hopnewton] final policy")]
+    assert "4 envs x 5 s at v_x,cmd 1 m/s, z_tgt 0.4 m" in line
+    assert "power " in line and "hops/s" in line and "falls" in line and "hop" in line.split("|")[-1]
+    assert "python scripts/evaluate.py --checkpoint" in out and "python scripts/export_usd.py" in out
+    (run,) = root.glob("hop_forward/*")
+    assert (run / "final_eval" / "metrics.json").is_file()
 
 
 def test_corrupt_checkpoint(tmp_path, capsys):
