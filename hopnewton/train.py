@@ -50,10 +50,6 @@ class TrainArgs:
     final_eval: bool = True
 
 
-class _TimeUp(Exception):
-    """Raised after the iteration that crossed ``--time-limit-s``; training then ends normally."""
-
-
 def parse_args(argv: list[str] | None = None) -> TrainArgs:
     p = argparse.ArgumentParser(
         description="Train a hopping policy with rsl-rl PPO.",
@@ -290,91 +286,6 @@ def check_checkpoint(path: str) -> dict:
     return ckpt
 
 
-class ProgressPrinter:
-    """Replaces rsl-rl's multi-line console block with one line per iteration."""
-
-    def __init__(
-        self, runner, total_iterations: int, num_envs: int, steps_per_env: int, time_limit_s=None, start: int = 0
-    ):
-        self.runner = runner
-        self.start = start
-        self.time_limit_s = time_limit_s
-        self.total = total_iterations
-        self.samples = num_envs * steps_per_env
-        self.t0 = time.time()
-        self.done = 0
-        self.history: list[dict] = []
-        self._log = runner.logger.log
-        runner.logger.log = self
-
-    def _extra(self, key: str) -> float | None:
-        import torch
-
-        vals = [e[key] for e in self.runner.logger.ep_extras if key in e]
-        vals = [v.reshape(-1).float().cpu() for v in vals if isinstance(v, torch.Tensor) and v.numel()]
-        return float(torch.cat(vals).mean()) if vals else None
-
-    def __call__(self, *, it, collect_time, learn_time, **kw):
-        import statistics
-
-        power, vx_err, apex, contact, fell = (
-            self._extra(k)
-            for k in (
-                "Metrics/power_w",
-                "Metrics/vx_error",
-                "Metrics/apex_error",
-                "Metrics/contact_fraction",
-                "Metrics/fell",
-            )
-        )
-        rew = self.runner.logger.rewbuffer
-        with contextlib.redirect_stdout(io.StringIO()):
-            self._log(it=it, collect_time=collect_time, learn_time=learn_time, **kw)
-        self.done += 1
-        elapsed = time.time() - self.t0
-        eta = elapsed / self.done * (self.total - self.done)
-        mean_reward = statistics.mean(rew) if len(rew) else None
-        self.history.append(
-            {
-                "iteration": it + 1,
-                "wall_s": round(elapsed, 3),
-                "env_steps": self.done * self.samples,
-                "mean_reward": mean_reward,
-                "power_w": power,
-                "vx_error": vx_err,
-                "apex_error": apex,
-                "contact_fraction": contact,
-                "fell": fell,
-            }
-        )
-
-        def fmt(v, f):
-            return "-" if v is None else format(v, f)
-
-        print(
-            f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} steps/s "
-            f"(learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
-            f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | "
-            f"vx err {fmt(vx_err, '.2f')} m/s | apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | "
-            f"ETA {eta / 60:.1f} min",
-            flush=True,
-        )
-        if self.time_limit_s is not None and elapsed > self.time_limit_s and self.done < self.total:
-            print(f"[hopnewton] time limit {self.time_limit_s:.0f} s reached after {self.done} iterations", flush=True)
-            raise _TimeUp
-
-    def write_csv(self, path: Path) -> None:
-        """The per-iteration history (wall-clock, env-steps, episode metrics) as CSV."""
-        import csv
-
-        if not self.history:
-            return
-        with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
-            writer.writeheader()
-            writer.writerows(self.history)
-
-
 def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
     """TorchScript and ONNX policies: observation (.., 18) -> throttle (.., 4) in [0, 1]."""
     import torch
@@ -457,7 +368,7 @@ def device_name(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
-def run_record(args: TrainArgs, env_cfg, ppo_cfg, printer: ProgressPrinter, iterations: int, wall_s: float) -> dict:
+def run_record(args: TrainArgs, env_cfg, ppo_cfg, iterations: int, wall_s: float) -> dict:
     """What made a run: the command, seed, commit, device, wall-clock, env-steps and library versions."""
     import importlib.metadata as md
 
@@ -516,32 +427,33 @@ def train(args: TrainArgs) -> Path | None:
         config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
         config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
         (log_dir / "config.json").write_text(json.dumps(config, indent=2))
-    runner = OnPolicyRunner(env, ppo_cfg, str(log_dir) if log_dir else None, device=env_cfg.device)
     start = 0
+    if args.resume:  # rsl-rl stores the index of the last finished iteration: the run continues after it
+        start = int(torch.load(args.resume, map_location="cpu", weights_only=False).get("iter", -1)) + 1
+    from hopnewton.runner import HopRunner, TimeUp
+
+    progress = {"total_iterations": iterations, "time_limit_s": args.time_limit_s, "start": start}
+    runner = HopRunner(env, ppo_cfg, str(log_dir) if log_dir else None, env_cfg.device, progress)
     if args.resume:
         load_checkpoint(runner, args.resume, env_cfg.device)
-        # rsl-rl stores the index of the last finished iteration and would start again at it: continue after it
-        runner.current_learning_iteration += 1
-        start = runner.current_learning_iteration
+        runner.current_learning_iteration = start
     if log_dir:
         print(
             f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | {iterations} iterations "
             f"| logs {log_dir}",
             flush=True,
         )
-    printer = ProgressPrinter(
-        runner, iterations, env_cfg.num_envs, ppo_cfg["num_steps_per_env"], args.time_limit_s, start=start
-    )
+    printer = runner.logger
     try:
         runner.learn(num_learning_iterations=iterations)
-    except _TimeUp:
+    except TimeUp:
         if log_dir:
             runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
             runner.logger.stop_logging_writer()
     if log_dir:
         paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
         printer.write_csv(log_dir / "progress.csv")
-        record = run_record(args, env_cfg, ppo_cfg, printer, printer.done, time.time() - t_start)
+        record = run_record(args, env_cfg, ppo_cfg, printer.done, time.time() - t_start)
         (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
         if args.final_eval:

@@ -1,0 +1,113 @@
+"""rsl-rl's runner and logger, extended by subclassing: one progress line per iteration, a per-iteration history,
+and a time limit. Imported only when a run starts (it imports torch and rsl-rl)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import time
+from pathlib import Path
+
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.logger import Logger
+
+
+class TimeUp(Exception):
+    """Raised after the iteration that crossed the time limit; the run then saves and exports as usual."""
+
+
+class ProgressLogger(Logger):
+    """rsl-rl's Logger (TensorBoard and the rest unchanged) printing one line per iteration instead of its
+    console block, keeping a per-iteration history (``progress.csv``) and ending the run after the iteration
+    that crosses the time limit."""
+
+    def __init__(self, *args, total_iterations: int, time_limit_s=None, start: int = 0, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.start = start
+        self.time_limit_s = time_limit_s
+        self.total = total_iterations
+        self.samples = self.num_envs * self.cfg["num_steps_per_env"]
+        self.t0 = time.time()
+        self.done = 0
+        self.history: list[dict] = []
+
+    def _extra(self, key: str) -> float | None:
+        import torch
+
+        vals = [e[key] for e in self.ep_extras if key in e]
+        vals = [v.reshape(-1).float().cpu() for v in vals if isinstance(v, torch.Tensor) and v.numel()]
+        return float(torch.cat(vals).mean()) if vals else None
+
+    def log(self, it, start_it, total_it, collect_time, learn_time, *args, **kw):
+        import statistics
+
+        power, vx_err, apex, contact, fell = (
+            self._extra(k)
+            for k in (
+                "Metrics/power_w",
+                "Metrics/vx_error",
+                "Metrics/apex_error",
+                "Metrics/contact_fraction",
+                "Metrics/fell",
+            )
+        )
+        rew = self.rewbuffer
+        mean_reward = statistics.mean(rew) if len(rew) else None
+        with contextlib.redirect_stdout(io.StringIO()):
+            super().log(it, start_it, total_it, collect_time, learn_time, *args, **kw)
+        self.progress(it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell)
+
+    def progress(self, it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell):
+        """One history row and one printed line; raises TimeUp after the iteration that crosses the limit."""
+        self.done += 1
+        elapsed = time.time() - self.t0
+        eta = elapsed / self.done * (self.total - self.done)
+        row = {"iteration": it + 1, "wall_s": round(elapsed, 3), "env_steps": self.done * self.samples}
+        row.update(mean_reward=mean_reward, power_w=power, vx_error=vx_err, apex_error=apex)
+        row.update(contact_fraction=contact, fell=fell)
+        self.history.append(row)
+
+        def fmt(v, f):
+            return "-" if v is None else format(v, f)
+
+        print(
+            f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} "
+            f"steps/s (learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
+            f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | vx err {fmt(vx_err, '.2f')} m/s | "
+            f"apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | ETA {eta / 60:.1f} min",
+            flush=True,
+        )
+        if self.time_limit_s is not None and elapsed > self.time_limit_s and self.done < self.total:
+            print(f"[hopnewton] time limit {self.time_limit_s:.0f} s reached after {self.done} iterations", flush=True)
+            raise TimeUp
+
+    def write_csv(self, path: Path) -> None:
+        """The per-iteration history (wall-clock, env-steps, episode metrics) as CSV."""
+        import csv
+
+        if not self.history:
+            return
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
+            writer.writeheader()
+            writer.writerows(self.history)
+
+
+class HopRunner(OnPolicyRunner):
+    """rsl-rl's OnPolicyRunner with a ProgressLogger (``progress``: its keyword arguments; None keeps rsl-rl's
+    own Logger, e.g. for a runner that only loads a checkpoint)."""
+
+    def __init__(self, env, train_cfg: dict, log_dir: str | None, device: str, progress: dict | None = None):
+        super().__init__(env, train_cfg, log_dir, device)
+        if progress is not None:
+            self.logger = ProgressLogger(
+                log_dir=log_dir,
+                cfg=self.cfg,
+                env_cfg=self.env.cfg,
+                num_envs=self.env.num_envs,
+                is_distributed=self.is_distributed,
+                gpu_world_size=self.gpu_world_size,
+                gpu_global_rank=self.gpu_global_rank,
+                device=self.device,
+                **progress,
+            )
