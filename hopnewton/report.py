@@ -389,7 +389,8 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
         "30 % of each rollout discarded as in the paper, mean and 95 % CI over envs: Student t over the envs of a",
         "run), and writes this page, its figures and `models/<task>/`."
         + (
-            f" This run: {rep.get('device', '?')}, {rep.get('wall_clock_s', 0):.0f} s in all"
+            f" This run: {next((r.record['device_name'] for r in runs.values() if r.record), rep.get('device', '?'))}"
+            f" ({rep.get('device', '?')}), {rep.get('wall_clock_s', 0):.0f} s in all"
             f"{' (--quick: toy sizes, not results)' if rep.get('quick') else ''}."
             if rep
             else ""
