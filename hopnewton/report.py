@@ -15,17 +15,13 @@ import shutil
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.train import MIN_HOP_HZ
 
-PAPER = {
-    "power_w": 3.32,
-    "naive_power_w": 18.59,
-    "no_eff_power_w": 12.7,
-    "naive_reduction": 82,
-    "no_eff_reduction": 73,
-    "vx_max": 2.0,
-    "apex_range": (0.35, 0.65),
-}
-TARGETS = {"vx_tol": 0.1, "vx_tol_2": 0.15, "apex_tol": 0.05, "settle_s": 2.0, "drift_per_5m": 0.1, "train_s": 300}
+PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
+TARGETS = {"vx_tol": 0.1, "apex_tol": 0.05, "settle_s": 2.0, "drift_per_5m": 0.1, "train_s": 300}
+PAPER_HEADLINE_VX = 1.5
+PULSE_RATIO = 2.0
+"""Power counts as pulsed into stance when the mean stance power exceeds this multiple of the flight power."""
 HEADLINE_FIGURES = ("kinematics.png", "power.png", "vertical_phase.png", "efficiency_map.png", "pitch_phase.png")
 CURVES = (
     ("power_w", "electrical power [W]"),
@@ -121,18 +117,46 @@ def stage_models(out: Path, runs: dict[str, Run]) -> None:
         shutil.copytree(run.run_dir / "exported", dest / "exported")
 
 
-def update_repo(out: Path, tasks: tuple[str, ...], repo: Path = REPO_ROOT) -> None:
-    """Copy OUT's RESULTS.md, figures and staged models into the checkout (replacing those of ``tasks``)."""
-    shutil.copy2(out / "RESULTS.md", repo / "docs" / "RESULTS.md")
-    figures = repo / "docs" / "figures" / "results"
-    if figures.exists():
-        shutil.rmtree(figures)
-    shutil.copytree(out / "figures" / "results", figures)
+def stopped_early(run: Run) -> bool:
+    """The run ended before its iteration budget (its time limit fired)."""
+    budget = run.record.get("max_iterations", (run.config or {}).get("max_iterations"))
+    return bool(run.record.get("stopped_by_time_limit")) or (budget is not None and run.record["iterations"] < budget)
+
+
+class ReportError(RuntimeError):
+    """The run in OUT is not complete enough to replace the committed results."""
+
+
+def check_complete(out: Path, tasks: tuple[str, ...]) -> None:
+    """Every task trained its full budget and passed every evaluation, and its model is staged; else ReportError."""
     for task in tasks:
-        dest = repo / "models" / task
+        run = Run(out, task)
+        failed = [n for n, e in run.status.get("evaluations", {}).items() if e.get("rc") != 0]
+        staged = out / "models" / task
+        if run.status.get("stage") != "done" or failed or not list(staged.glob("model_*.pt")):
+            raise ReportError(f"{task} is not finished in {out} (stage {run.status.get('stage')}, failed {failed})")
+        if run.record and stopped_early(run):
+            raise ReportError(f"{task} was stopped by its time limit: it is not the task's budget")
+
+
+def update_repo(out: Path, tasks: tuple[str, ...], repo: Path = REPO_ROOT) -> None:
+    """Copy OUT's RESULTS.md, figures and staged models into the checkout (replacing those of ``tasks``), only
+    when the run is complete; each folder is copied beside its target first and then swapped in."""
+    check_complete(out, tasks)
+
+    def swap(src: Path, dest: Path) -> None:
+        tmp = dest.with_name(dest.name + ".new")
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        shutil.copytree(src, tmp)
         if dest.exists():
             shutil.rmtree(dest)
-        shutil.copytree(out / "models" / task, dest)
+        tmp.rename(dest)
+
+    for task in tasks:
+        swap(out / "models" / task, repo / "models" / task)
+    swap(out / "figures" / "results", repo / "docs" / "figures" / "results")
+    shutil.copy2(out / "RESULTS.md", repo / "docs" / "RESULTS.md")
 
 
 # ---------------------------------------------------------------------------------------------- figures
@@ -223,6 +247,12 @@ def headline_table(m: dict | None, paper_power: str = f"{PAPER['power_w']}") -> 
     ]
 
 
+def _grid_size(m: dict | None) -> str:
+    if not m or not m.get("grid"):
+        return "-"
+    return f"{m['grid']['trials']} envs per cell x {m['settings']['duration_s']:g} s"
+
+
 def grid_cells(m: dict | None) -> list[dict]:
     return (m or {}).get("grid_summary", {}).get("cells", [])
 
@@ -286,7 +316,7 @@ def ablation_table(runs: dict[str, Run], hover: dict | None) -> list[str]:
         "hop_forward_naive": f"{PAPER['naive_power_w']} W, hover-hopping, {PAPER['naive_reduction']} %",
         "hop_forward_no_eff": f"{PAPER['no_eff_power_w']} W, high-loss hopping, {PAPER['no_eff_reduction']} %",
         "hop_forward_no_phase": "dispersed pitch limit cycle (Fig. 7), no power given",
-        "hover": f"{PAPER['naive_power_w']} W (the hovering baseline)",
+        "hover": f"- (its {PAPER['naive_power_w']} W 'hovering baseline' is the naive ablation's flight)",
     }
     lines = [
         "| policy | mean power [W] | flight / stance [W] | reduction by ours | v_x [m/s] | apex error [m] | "
@@ -317,11 +347,20 @@ def targets(runs: dict[str, Run]) -> list[str]:
 
     p, vx, apex = _mean(m, "mean_power_w"), _mean(m, "vx_mean"), _mean(m, "apex_height_error")
     add("headline power <= 3.32 W (aim 1.66 W)", _fmt(p, 2, " W"), None if p is None else p <= PAPER["power_w"])
-    add("headline v_x within 0.1 m/s of 1.5", _fmt(vx), None if vx is None else abs(vx - 1.5) <= TARGETS["vx_tol"])
+    vx_cmd = PAPER_HEADLINE_VX
+    add(
+        f"headline v_x within {TARGETS['vx_tol']} m/s of {vx_cmd}",
+        _fmt(vx),
+        None if vx is None else abs(vx - vx_cmd) <= TARGETS["vx_tol"],
+    )
     add("headline apex error <= 0.05 m", _fmt(apex, 3, " m"), None if apex is None else apex <= TARGETS["apex_tol"])
     add("headline: no falls", _falls(m), None if m is None else _falls(m) == 0)
     pf, ps = _mean(m, "mean_power_flight_w"), _mean(m, "mean_power_stance_w")
-    add("power pulsed into stance", f"{_fmt(pf)} / {_fmt(ps)} W", None if pf is None or ps is None else ps > 2 * pf)
+    add(
+        f"power pulsed into stance (stance > {PULSE_RATIO:g} x flight power)",
+        f"{_fmt(pf)} / {_fmt(ps)} W",
+        None if pf is None or ps is None else ps > PULSE_RATIO * pf,
+    )
     cells = grid_cells(fwd.eval("grid") if fwd else None)
     if cells:
         met = sum(bool(c.get("ok")) for c in cells)
@@ -332,18 +371,25 @@ def targets(runs: dict[str, Run]) -> list[str]:
         "command step 0.5 -> 1.5 m/s settles within 2 s", _fmt(settle, 2, " s"), None if settle is None else settle <= 2
     )
     drift = _mean(m, "drift_per_5m")
-    add("sideways drift <= 0.1 m per 5 m", _fmt(drift, 3, " m"), None if drift is None else drift <= 0.1)
+    add(
+        f"sideways drift <= {TARGETS['drift_per_5m']} m per 5 m",
+        _fmt(drift, 3, " m"),
+        None if drift is None else drift <= TARGETS["drift_per_5m"],
+    )
     if fwd:
         from hopnewton.reproduce import ROBUSTNESS
 
         falls = [_falls(fwd.eval(name)) for name in ROBUSTNESS]
         hops = [_mean(fwd.eval(name), "hop_frequency_hz") for name in ROBUSTNESS]
-        ok = None if None in falls or None in hops else all(f == 0 for f in falls) and all(h >= 1 for h in hops)
-        add("robustness (mass x0.9/x1.1, e = 0/0.3): hopping, no falls", f"falls {falls}", ok)
+        ok = None
+        if None not in falls and None not in hops:
+            ok = all(f == 0 for f in falls) and all(h >= MIN_HOP_HZ for h in hops)
+        add(f"robustness ({', '.join(ROBUSTNESS)}): hopping, no falls", f"falls {falls}", ok)
     for task, run in runs.items():
         if run.record:
             s = run.record["wall_clock_s"]
-            add(f"{task} trained within 5 min", f"{s:.0f} s", s <= TARGETS["train_s"])
+            full = not stopped_early(run)
+            add(f"{task} trained its budget within 5 min", f"{s:.0f} s", full and s <= TARGETS["train_s"])
     return ["| target | measured | status |", "|---|---|---|", *rows]
 
 
@@ -380,14 +426,17 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
     if "hop_in_place" in runs:
         _copy_figure(runs["hop_in_place"].eval_dir("grid") / "grid.png", figs, "grid_in_place.png")
 
+    commands = [" ".join(["python scripts/reproduce.py", *r["argv"]]) for r in rep.get("runs", [])]
     lines = [
         "# Results: the recipe against the paper",
         "",
-        "Everything on this page was made by one command, `python scripts/reproduce.py --update-repo`: it trains the",
-        "five tasks side by side on one device, each with `python scripts/train.py --task TASK` and the task's",
-        "defaults (no other option), evaluates each policy with `scripts/evaluate.py` (randomization off, the first",
-        "30 % of each rollout discarded as in the paper, mean and 95 % CI over envs: Student t over the envs of a",
-        "run), and writes this page, its figures and `models/<task>/`."
+        "Everything on this page was made by "
+        + (" then ".join(f"`{c}`" for c in commands) if commands else "`python scripts/reproduce.py --update-repo`")
+        + ": it trains the five tasks side by side on one device, each with `python scripts/train.py --task TASK`",
+        "and the task's defaults (the exact command of each is in the table below: only the log root and the",
+        "reproduce run's time guard are added), evaluates each policy with `scripts/evaluate.py` (randomization off,",
+        "the first 30 % of each rollout discarded as in the paper, mean and 95 % CI over envs: Student t over the",
+        "envs of a run), and writes this page, its figures and `models/<task>/`."
         + (
             f" This run: {next((r.record['device_name'] for r in runs.values() if r.record), rep.get('device', '?'))}"
             f" ({rep.get('device', '?')}), {rep.get('wall_clock_s', 0):.0f} s in all"
@@ -426,7 +475,7 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
             "",
             "## The command grid",
             "",
-            f"`{_eval_cmd(fwd, 'grid')} --out out/eval/grid` (one batched rollout, 16 envs per cell x 10 s).",
+            f"`{_eval_cmd(fwd, 'grid')} --out out/eval/grid` (one batched rollout, {_grid_size(fwd.eval('grid'))}).",
             "Targets per cell: |v_x - cmd| <= 0.1 m/s (0.15 at 2 m/s), apex error <= 0.05 m, no falls.",
             "",
             *grid_table(fwd.eval("grid")),

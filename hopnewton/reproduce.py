@@ -35,9 +35,9 @@ PAPER_HEADLINE = (1.5, 0.4)
 ROBUSTNESS = {
     "mass_0.9": ["--mass-scale", "0.9"],
     "mass_1.1": ["--mass-scale", "1.1"],
-    "restitution_0": ["--restitution", "0"],
     "restitution_0.3": ["--restitution", "0.3"],
 }
+"""Perturbations of the headline evaluation; the headline itself is the nominal e = 0 (a plastic foot)."""
 STEP = (0.5, 1.5, 3.0, 8.0)
 """Command step of the paper's Fig. 3: v_x,cmd 0.5 -> 1.5 m/s at 3 s, an 8 s rollout."""
 
@@ -141,10 +141,17 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
             shutil.rmtree(eval_out)  # a half-written evaluation of an earlier worker
         t0 = time.time()
         rc = evaluate.main([*args, "--device", device, "--out", str(eval_out)])
-        status["evaluations"][name] = {"rc": rc, "out": str(eval_out), "seconds": round(time.time() - t0, 1)}
+        status["evaluations"][name] = {
+            "rc": rc,
+            "out": str(eval_out.relative_to(out)),
+            "seconds": round(time.time() - t0, 1),
+        }
         save()
     status["stage"] = "done"
     save()
+    failed = [name for name, e in status["evaluations"].items() if e["rc"] != 0]
+    if failed:
+        raise ReproduceError(f"{task}: evaluation(s) {', '.join(failed)} failed (see {task_dir / 'log.txt'})")
 
 
 def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None, status: dict) -> Path:
@@ -182,6 +189,7 @@ class ReproduceArgs:
     time_limit_s: float | None
     report_only: bool
     resume: bool
+    argv: tuple[str, ...] = ()
 
 
 def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
@@ -208,7 +216,8 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
         "--continue",
         dest="resume",
         action="store_true",
-        help="finish an interrupted run in --out: keep its trainings and evaluations, do what is missing",
+        help="finish an interrupted run in --out: keep its finished trainings and successful evaluations, do what "
+        "is missing (a training that was interrupted starts again)",
     )
     a = p.parse_args(argv)
     unknown = [t for t in a.tasks if t not in tasks.TASKS]
@@ -228,8 +237,9 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
     if (a.report_only or a.resume) and not (out / "tasks").is_dir():
         raise ReproduceError(f"{out} holds no workers of a reproduce run (no tasks/ folder)")
     device = a.device or ("cpu" if a.quick else None)
+    argv = tuple(sys.argv[1:] if argv is None else argv)
     return ReproduceArgs(
-        out, device, tuple(a.tasks), a.quick, a.update_repo, a.seed, a.time_limit_s, a.report_only, a.resume
+        out, device, tuple(a.tasks), a.quick, a.update_repo, a.seed, a.time_limit_s, a.report_only, a.resume, argv
     )
 
 
@@ -278,21 +288,29 @@ def archive(out: Path) -> Path:
 
 def reproduce(args: ReproduceArgs) -> Path:
     from hopnewton import report
+    from hopnewton.train import default_device
 
     t0 = time.time()
     if not args.report_only:
-        from hopnewton.train import default_device
-
         device = args.device or default_device()
-        args.out.mkdir(parents=True, exist_ok=True)
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ReproduceError(f"cannot make {args.out}: {exc.strerror or exc}") from None
         print(f"[reproduce] {len(args.tasks)} tasks side by side on {device} -> {args.out}", flush=True)
         codes = run_workers(args, device)
-        (args.out / "reproduce.json").write_text(
-            json.dumps({"device": device, "quick": args.quick, "wall_clock_s": round(time.time() - t0, 1)}, indent=2)
-        )
+        earlier = _read_json(args.out / "reproduce.json")
+        runs = [*earlier.get("runs", []), {"argv": args.argv, "wall_clock_s": round(time.time() - t0, 1)}]
+        record = {"device": device, "quick": args.quick, "runs": runs}
+        record["wall_clock_s"] = round(sum(r["wall_clock_s"] for r in runs), 1)
+        (args.out / "reproduce.json").write_text(json.dumps(record, indent=2))
         failed = [t for t, c in codes.items() if c != 0]
         if failed:
-            raise ReproduceError(f"worker(s) {', '.join(failed)} failed: see {args.out}/tasks/<task>/log.txt")
+            report.write_report(args.out, args.tasks)  # for a look at what did finish; the repo is left alone
+            raise ReproduceError(
+                f"worker(s) {', '.join(failed)} failed (see {args.out}/tasks/<task>/log.txt); "
+                f"finish with --continue --out {args.out}"
+            )
     results = report.write_report(args.out, args.tasks)
     if args.update_repo:
         report.update_repo(args.out, args.tasks)
@@ -301,6 +319,10 @@ def reproduce(args: ReproduceArgs) -> Path:
     print(f"[reproduce] {results} and {path} ({path.stat().st_size / 2**20:.1f} MiB)", flush=True)
     print(f"[reproduce] done in {time.time() - t0:.0f} s", flush=True)
     return path
+
+
+def _read_json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def _worker_main(argv: list[str]) -> int:
@@ -328,7 +350,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if "--worker" in argv:
         return run_cli(lambda: _worker_main(argv), (ReproduceError, TrainError, EvalError, AssetError))
-    return run_cli(lambda: reproduce(parse_args(argv)), (ReproduceError,))
+    from hopnewton.report import ReportError
+
+    return run_cli(lambda: reproduce(parse_args(argv)), (ReproduceError, ReportError, TrainError, EvalError))
 
 
 if __name__ == "__main__":

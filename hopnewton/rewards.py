@@ -20,7 +20,7 @@ import warp as wp
 from hopnewton.motor import NUM_ROTORS
 
 TERM_NAMES: tuple[str, ...] = (
-    "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g); eq. (5), (9)
+    "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g) [+ k q^2 / (2 m g)]; eq. (5), (9)
     "naive",  # exp(-lambda_e |z - z_tgt|); the height-tracking ablation
     "phase",  # ReLU(u_bar v_z) [m/s]; eq. (7), (10)
     "eff",  # -sum_i (P_elec_i - P_mech_i) [W]; eq. (11)
@@ -58,8 +58,8 @@ class RewardConfig:
     0.71 per step against the manifold's 6 and is as good as hopping (docs/TRAINING.md)."""
     w_vel_track: float = 3.0
     """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
-    w_manifold. At 6 (with sigma_v = 0.35) the smooth velocity of flight out-earned hopping, whose v_x dips in
-    every stance: hop_forward flew at 13.9 W after 24M env-steps (docs/TRAINING.md)."""
+    w_manifold. At 6 with sigma_v = 0.35, hop_forward flew at 18.7 W after 24M env-steps; at 3 / 0.5 it still
+    flies at most commands after 27.5M (docs/TRAINING.md): neither makes it hop at speed within the budget."""
     sigma_v: float = 0.5
     """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.5 m/s error."""
     w_lat_vel: float = 1.0
@@ -102,8 +102,10 @@ class RewardConfig:
 
     @classmethod
     def paper(cls) -> RewardConfig:
-        """The paper's reward as written: Table II weights (w_cost = 0.1), eq. (5) without the spring energy, the
-        phase term of eq. (10) ungated, and the 1-D velocity kernel's weight and width of the first version."""
+        """The paper's reward as written: Table II weights (w_cost = 0.1, lambda_e = 10), eq. (5) without the spring
+        energy, the phase term of eq. (10) ungated, no heading term. The paper defines no velocity-tracking term:
+        this keeps the recipe's planar kernel (w 3, sigma 0.5), and the lateral, yaw-rate, tilt and action-rate
+        penalties."""
         return cls(
             lambda_e=10.0,
             w_eff=0.1,

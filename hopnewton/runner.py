@@ -26,7 +26,7 @@ class ProgressLogger(Logger):
         self.start = start
         self.time_limit_s = time_limit_s
         self.total = total_iterations
-        self.samples = self.num_envs * self.cfg["num_steps_per_env"]
+        self.samples = self.num_envs * self.cfg["num_steps_per_env"] * self.gpu_world_size  # all ranks
         self.t0 = time.time()
         self.done = 0
         self.history: list[dict] = []
@@ -70,16 +70,30 @@ class ProgressLogger(Logger):
         def fmt(v, f):
             return "-" if v is None else format(v, f)
 
-        print(
-            f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} "
-            f"steps/s (learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
-            f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | vx err {fmt(vx_err, '.2f')} m/s | "
-            f"apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | ETA {eta / 60:.1f} min",
-            flush=True,
-        )
-        if self.time_limit_s is not None and elapsed > self.time_limit_s and self.done < self.total:
-            print(f"[hopnewton] time limit {self.time_limit_s:.0f} s reached after {self.done} iterations", flush=True)
+        if not self.disable_logs:  # rank 0 only under torchrun
+            print(
+                f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} "
+                f"steps/s (learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
+                f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | vx err {fmt(vx_err, '.2f')} m/s | "
+                f"apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | ETA {eta / 60:.1f} min",
+                flush=True,
+            )
+        if self.time_limit_s is not None and self._time_up(elapsed > self.time_limit_s and self.done < self.total):
+            if not self.disable_logs:
+                print(f"[hopnewton] time limit {self.time_limit_s:.0f} s reached after {self.done} iterations")
             raise TimeUp
+
+    def _time_up(self, local: bool) -> bool:
+        """Rank 0's decision on every rank (the ranks' clocks differ; one rank stopping alone would leave the
+        others waiting in the gradient all-reduce)."""
+        if self.gpu_world_size == 1:
+            return local
+        import torch
+        import torch.distributed as dist
+
+        flag = torch.tensor([1 if local else 0], device=self.device)
+        dist.broadcast(flag, src=0)
+        return bool(flag.item())
 
     def write_csv(self, path: Path) -> None:
         """The per-iteration history (wall-clock, env-steps, episode metrics) as CSV."""

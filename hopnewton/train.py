@@ -135,6 +135,8 @@ def build_configs(args: TrainArgs):
         raise TrainError(f"--num-envs must be positive, got {args.num_envs}")
     if args.max_iterations is not None and args.max_iterations <= 0:
         raise TrainError(f"--max-iterations must be positive, got {args.max_iterations}")
+    if not args.run_name or any(c in args.run_name for c in "/\\\0") or args.run_name in (".", ".."):
+        raise TrainError(f"--run-name must be a plain folder-name suffix (no '/'), got {args.run_name!r}")
     if not 0 <= args.seed < 2**31:
         raise TrainError(f"--seed must be in [0, 2^31), got {args.seed}")
     if args.time_limit_s is not None and not (0 < args.time_limit_s < math.inf):
@@ -191,9 +193,6 @@ def check_ppo(ppo: dict, num_envs: int) -> None:
         if not ok:
             left, right = "[" if lo_in else "(", "]" if hi_in else ")"
             raise TrainError(f"{name} must be a finite number in {left}{lo}, {hi}{right}, got {node!r}")
-    for key in ("num_steps_per_env", "save_interval"):
-        if not isinstance(ppo[key], int):
-            raise TrainError(f"ppo.{key} must be an integer, got {ppo[key]!r}")
     batch = num_envs * ppo["num_steps_per_env"]
     if ppo["algorithm"]["num_mini_batches"] > batch:
         raise TrainError(
@@ -360,6 +359,10 @@ def git_commit() -> str:
         return "unknown"
 
 
+def world_size() -> int:
+    return int(os.environ.get("WORLD_SIZE", "1"))
+
+
 def device_name(device: str) -> str:
     import torch
 
@@ -368,9 +371,14 @@ def device_name(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
-def run_record(args: TrainArgs, env_cfg, ppo_cfg, iterations: int, wall_s: float) -> dict:
-    """What made a run: the command, seed, commit, device, wall-clock, env-steps and library versions."""
+def run_record(
+    args: TrainArgs, env_cfg, ppo_cfg, iterations: int, wall_s: float, budget: int, start: int, stopped: bool
+) -> dict:
+    """What made a run: the command, seed, commit, device, wall-clock, env-steps, budget and library versions.
+    ``iterations`` is how many this run did (of ``budget``, from iteration ``start``); ``stopped``: the time limit
+    ended it early."""
     import importlib.metadata as md
+    import shlex
 
     versions = {}
     for pkg in ("warp-lang", "newton", "mujoco-warp", "torch", "rsl-rl-lib"):
@@ -379,15 +387,19 @@ def run_record(args: TrainArgs, env_cfg, ppo_cfg, iterations: int, wall_s: float
         except md.PackageNotFoundError:
             versions[pkg] = None
     return {
-        "command": " ".join(["python", "scripts/train.py", *args.argv]),
+        "command": shlex.join(["python", "scripts/train.py", *args.argv]),
         "task": args.task,
         "seed": ppo_cfg["seed"],
         "commit": git_commit(),
         "device": env_cfg.device,
         "device_name": device_name(env_cfg.device),
         "num_envs": env_cfg.num_envs,
+        "world_size": world_size(),
+        "max_iterations": budget,
+        "start_iteration": start,
         "iterations": iterations,
-        "env_steps": iterations * env_cfg.num_envs * ppo_cfg["num_steps_per_env"],
+        "stopped_by_time_limit": stopped,
+        "env_steps": iterations * env_cfg.num_envs * ppo_cfg["num_steps_per_env"] * world_size(),
         "wall_clock_s": round(wall_s, 1),
         "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "versions": versions,
@@ -400,8 +412,9 @@ def train(args: TrainArgs) -> Path | None:
     iterations = max_iterations(args)
     check_device(env_cfg.device)
     check_log_root(args.log_root)
-    if args.resume:
-        check_checkpoint(args.resume)
+    start = 0
+    if args.resume:  # rsl-rl stores the index of the last finished iteration: the run continues after it
+        start = int(check_checkpoint(args.resume).get("iter", -1)) + 1
     from hopnewton.model import read_asset
 
     read_asset(env_cfg.sim.asset)  # a missing or malformed USD fails here, before anything is written
@@ -416,7 +429,7 @@ def train(args: TrainArgs) -> Path | None:
     torch.manual_seed(ppo_cfg["seed"])
     rank = int(os.environ.get("RANK", "0"))
     env = HopEnv(env_cfg)
-    if args.resume:  # a checkpoint of another shape fails here, before the run directory exists
+    if args.resume and world_size() == 1:  # a checkpoint of another shape fails here, before the run dir exists
         with contextlib.redirect_stdout(io.StringIO()):
             probe = OnPolicyRunner(env, ppo_cfg, None, device=env_cfg.device)
         load_checkpoint(probe, args.resume, env_cfg.device)
@@ -427,9 +440,6 @@ def train(args: TrainArgs) -> Path | None:
         config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
         config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
         (log_dir / "config.json").write_text(json.dumps(config, indent=2))
-    start = 0
-    if args.resume:  # rsl-rl stores the index of the last finished iteration: the run continues after it
-        start = int(torch.load(args.resume, map_location="cpu", weights_only=False).get("iter", -1)) + 1
     from hopnewton.runner import HopRunner, TimeUp
 
     progress = {"total_iterations": iterations, "time_limit_s": args.time_limit_s, "start": start}
@@ -444,16 +454,18 @@ def train(args: TrainArgs) -> Path | None:
             flush=True,
         )
     printer = runner.logger
+    stopped = False
     try:
         runner.learn(num_learning_iterations=iterations)
     except TimeUp:
+        stopped = True
         if log_dir:
             runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
             runner.logger.stop_logging_writer()
     if log_dir:
         paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
         printer.write_csv(log_dir / "progress.csv")
-        record = run_record(args, env_cfg, ppo_cfg, printer.done, time.time() - t_start)
+        record = run_record(args, env_cfg, ppo_cfg, printer.done, time.time() - t_start, iterations, start, stopped)
         (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
         if args.final_eval:
@@ -487,7 +499,8 @@ def portable_path(path) -> str:
         return str(p)
 
 
-# The short evaluation at the end of every run: (v_x,cmd, z_tgt), envs, seconds.
+# The short evaluation at the end of every run: envs and seconds (the command: 1 m/s and 0.4 m, clamped into the
+# task's ranges), and the hop rate from which a policy counts as hopping.
 FINAL_EVAL_ENVS, FINAL_EVAL_S = 4, 5.0
 MIN_HOP_HZ = 1.0
 

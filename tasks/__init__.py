@@ -2,7 +2,7 @@
 
 ``load(name)`` returns ``(EnvConfig, ppo dict)``, ``budget(name)`` the task's training budget; ``TASKS`` lists
 the names. A task's three functions together are its recipe: ``python scripts/train.py --task NAME`` on one GPU
-with no other option trains the policy committed under ``models/NAME/``.
+with no option that changes the training trains the policy committed under ``models/NAME/``.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ def _models(init_std: float) -> dict:
 
 
 def default_budget():
-    """Every task's budget: 280 iterations of 4096 envs x 24 steps = 27.5M env-steps on one GPU, about 5 minutes
-    with all five tasks side by side on one H200 (docs/TRAINING.md); 64 envs on a CPU."""
+    """Every task's budget: 280 iterations of 4096 envs x 24 steps = 27.5M env-steps on one GPU (322-340 s each with
+    all five tasks side by side on one H100, models/<task>/record.json); 64 envs on a CPU."""
     from tasks import TrainBudget
 
     return TrainBudget(max_iterations=280)

@@ -21,7 +21,8 @@ def _model_dir(task: str) -> Path:
 
 
 def _without_asset_path(env: dict) -> dict:
-    """The asset is recorded as an absolute path of the checkout that trained; compare its file name."""
+    """The asset is recorded relative to the project (older runs: an absolute path of the checkout that trained);
+    compare its file name."""
     env = json.loads(json.dumps(env))
     env["sim"]["asset"] = Path(env["sim"]["asset"]).name
     return env
@@ -39,7 +40,11 @@ def test_committed_model_config_equals_task_defaults(task):
     assert _without_asset_path(saved["env"]) == _without_asset_path(to_jsonable(env_cfg))
     assert saved["ppo"] == to_jsonable(ppo_cfg)
     assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]
-    assert not [a for a in record["command"].split()[4:] if "=" in a or a in ("--resume", "--max-iterations")]
+    # nothing that changes what is trained: no override, resume, budget, size, seed or preset
+    changing = ("--resume", "--max-iterations", "--num-envs", "--seed", "--ppo-preset", "--reward-preset")
+    assert not [a for a in record["command"].split()[4:] if "=" in a or a in changing]
+    # the whole budget ran (a --time-limit-s guard may be set, but it must not have fired)
+    assert record["iterations"] == saved["max_iterations"] and not record.get("stopped_by_time_limit", False)
 
 
 @pytest.mark.parametrize("task", tasks.TASKS)

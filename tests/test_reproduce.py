@@ -65,3 +65,20 @@ def test_existing_output_is_refused(tmp_path):
 
 def test_quick_defaults_to_cpu(tmp_path):
     assert parse_args(["--quick", "--out", str(tmp_path / "new")]).device == "cpu"
+
+
+def test_update_repo_refuses_an_incomplete_run(quick_run, tmp_path):
+    """--update-repo replaces committed models only from a run where every task finished; nothing is touched else."""
+    import shutil
+
+    from hopnewton.report import ReportError, update_repo
+
+    out = tmp_path / "run"
+    shutil.copytree(quick_run, out)
+    shutil.rmtree(out / "models" / "hop_forward_naive")
+    repo = tmp_path / "repo"
+    (repo / "models" / "hop_forward_naive").mkdir(parents=True)
+    (repo / "models" / "hop_forward_naive" / "model_1.pt").write_text("committed")
+    with pytest.raises(ReportError, match="hop_forward_naive is not finished"):
+        update_repo(out, tasks.TASKS, repo=repo)
+    assert (repo / "models" / "hop_forward_naive" / "model_1.pt").read_text() == "committed"

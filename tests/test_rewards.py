@@ -154,10 +154,11 @@ def test_kernel_matches_reference_on_random_inputs(seed):
     weights = np.array(list(cfg.weights().values()))
     scale = np.abs(terms.astype(np.float64)) @ weights
     assert np.all(np.abs(reward - terms.astype(np.float64) @ weights) <= RTOL32 * scale + ATOL32)
-    # bounded terms stay in their ranges: exp(-x) in (0, 1], which float32 rounds to 0 for x > ~103 (a 3.5 m/s
-    # velocity error at sigma_v = 0.35 m/s)
-    for name in ("manifold", "naive", "vel_track"):
-        assert np.all((terms[:, COL[name]] >= 0.0) & (terms[:, COL[name]] <= 1.0)), name
+    # bounded terms stay in their ranges: exp(-x) in (0, 1]. float32 rounds it to 0 beyond x ~ 103, which only the
+    # planar velocity kernel reaches on these inputs (|v - v_cmd|^2 up to 34 m^2/s^2 over sigma_v^2 = 0.25)
+    for name in ("manifold", "naive"):
+        assert np.all((terms[:, COL[name]] > 0.0) & (terms[:, COL[name]] <= 1.0)), name
+    assert np.all((terms[:, COL["vel_track"]] >= 0.0) & (terms[:, COL["vel_track"]] <= 1.0))
     assert np.all(terms[:, COL["phase"]] >= 0.0)
     assert np.all(terms[:, COL["heading"]] >= -(math.pi**2) - 1e-5)
     for name in ("eff", "lat_vel", "heading", "yaw_rate", "upright", "action_rate", "termination"):
@@ -228,7 +229,8 @@ def test_phase_gate(stance_only, below_only, expected):
 
 
 def test_penalties_on_simple_states():
-    cfg = RewardConfig(sigma_v=0.5)
+    cfg = RewardConfig()
+    assert cfg.sigma_v == 0.5  # the hand values below
     inputs = upright_inputs(
         4,
         quat_w=np.array(

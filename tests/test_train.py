@@ -99,6 +99,7 @@ def test_same_seed_same_first_losses(first_run, tmp_path):
         (["env.episode_length_s=inf"], "episode_length_s"),
         (["env.sim.physics_dt_s=inf"], "physics_dt_s"),
         (["env.vx_cmd_range=(0.0,inf)"], "vx_cmd_range"),
+        (["--run-name", "a/b"], "--run-name must be a plain folder-name suffix"),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, capsys, args, message):
@@ -156,10 +157,16 @@ def test_end_of_run_summary_names_its_evaluation(tmp_path, capsys):
     out = capsys.readouterr().out
     (line,) = [x for x in out.splitlines() if x.startswith("[hopnewton] final policy")]
     assert "4 envs x 5 s at v_x,cmd 1 m/s, z_tgt 0.4 m" in line
-    assert "power " in line and "hops/s" in line and "falls" in line and "hop" in line.split("|")[-1]
     assert "python scripts/evaluate.py --checkpoint" in out and "python scripts/export_usd.py" in out
     (run,) = root.glob("hop_forward/*")
-    assert (run / "final_eval" / "metrics.json").is_file()
+    m = json.loads((run / "final_eval" / "metrics.json").read_text())
+    assert m["settings"]["num_envs"] == 4 and m["command"] == {"vx": 1.0, "z": 0.4}
+    # the line reports what the evaluation measured, and its verdict follows from it
+    assert f"power {m['mean_power_w']['mean']:.2f} W" in line
+    falls = int(sum(m["falls"]["per_env"]))
+    assert f"falls {falls}" in line
+    hops = (m["hop_frequency_hz"]["mean"] or 0.0) >= 1.0 and falls == 0
+    assert line.endswith("it hops") if hops else "it does NOT hop" in line
 
 
 def test_corrupt_checkpoint(tmp_path, capsys):
