@@ -60,7 +60,7 @@ class Size:
 
 FULL = Size(train_args=(), eval_envs=16, duration_s=10.0, trials=16, step=STEP)
 QUICK = Size(
-    train_args=("--num-envs", "4", "--max-iterations", "1"),
+    train_args=("--num-envs", "4", "--max-iterations", "1", "--from-scratch"),  # from scratch, as on a GPU
     eval_envs=2,
     duration_s=1.0,
     trials=1,

@@ -48,6 +48,8 @@ class TrainArgs:
     reward_preset: str = "task"
     argv: tuple[str, ...] = ()
     final_eval: bool = True
+    init_from: str | None = None
+    from_scratch: bool = False
 
 
 def parse_args(argv: list[str] | None = None) -> TrainArgs:
@@ -63,6 +65,19 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--run-name", default="run")
     p.add_argument("--resume", default=None, help="checkpoint (model_*.pt) to continue from")
+    p.add_argument(
+        "--init-from",
+        default=None,
+        metavar="CKPT",
+        help="start from this checkpoint's actor and critic weights (normalizers included) with a fresh optimizer "
+        "and iteration 0, e.g. a committed models/<task>/model_*.pt (excludes --resume)",
+    )
+    p.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="on a CPU, start from random weights instead of the task's committed starting policy (tasks/: "
+        "cpu_init_from); a GPU run always starts from scratch",
+    )
     p.add_argument("--logger", choices=("tensorboard", "wandb"), default="tensorboard")
     p.add_argument("--log-root", type=Path, default=REPO_ROOT / "logs")
     p.add_argument(
@@ -105,6 +120,8 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         a.reward_preset,
         tuple(argv if argv is not None else sys.argv[1:]),
         a.final_eval,
+        a.init_from,
+        a.from_scratch,
     )
 
 
@@ -135,6 +152,8 @@ def build_configs(args: TrainArgs):
         raise TrainError(f"--num-envs must be positive, got {args.num_envs}")
     if args.max_iterations is not None and args.max_iterations <= 0:
         raise TrainError(f"--max-iterations must be positive, got {args.max_iterations}")
+    if args.resume and args.init_from:
+        raise TrainError("--resume and --init-from exclude each other: continue a run, or start one from weights")
     if not args.run_name or any(c in args.run_name for c in "/\\\0") or args.run_name in (".", ".."):
         raise TrainError(f"--run-name must be a plain folder-name suffix (no '/'), got {args.run_name!r}")
     if not 0 <= args.seed < 2**31:
@@ -218,6 +237,16 @@ def check_device(device: str) -> None:
         raise TrainError(f"device {device} is not available here ({count} CUDA device(s) seen by torch): use cpu")
 
 
+def check_size(num_envs: int, device: str, steps_per_env: int) -> None:
+    """The env and PPO's rollout storage fit the device's memory (``hopnewton.limits``); else TrainError."""
+    from hopnewton.limits import PPO_BYTES_PER_ENV_STEP, ResourceError, check_num_envs
+
+    try:
+        check_num_envs(num_envs, device, extra_bytes=num_envs * steps_per_env * PPO_BYTES_PER_ENV_STEP)
+    except ResourceError as exc:
+        raise TrainError(str(exc)) from None
+
+
 def make_log_dir(root: Path, task: str, run_name: str) -> Path:
     """``root/task/<time>_<run_name>``, made now; a second run in the same second gets ``_2``, ``_3``, ..."""
     stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
@@ -245,6 +274,19 @@ def check_log_root(root: Path) -> None:
         probe = probe.parent
     if not probe.is_dir() or not os.access(probe, os.W_OK):
         raise TrainError(f"cannot make the log directory {root}: {probe} is not a writable directory")
+
+
+def default_init(args: TrainArgs, device: str) -> str | None:
+    """``--init-from``, else on a CPU the task's committed starting policy (``TrainBudget.cpu_init_from``) unless
+    ``--from-scratch`` or ``--resume``; None on a GPU."""
+    import tasks
+
+    if args.init_from or args.resume or args.from_scratch or device != "cpu":
+        return args.init_from
+    task = tasks.budget(args.task).cpu_init_from
+    if task is None:
+        return None
+    return str(final_checkpoint(REPO_ROOT / "models" / task))
 
 
 def max_iterations(args: TrainArgs) -> int:
@@ -411,10 +453,14 @@ def train(args: TrainArgs) -> Path | None:
     env_cfg, ppo_cfg = build_configs(args)
     iterations = max_iterations(args)
     check_device(env_cfg.device)
+    check_size(env_cfg.num_envs, env_cfg.device, ppo_cfg["num_steps_per_env"])
     check_log_root(args.log_root)
     start = 0
     if args.resume:  # rsl-rl stores the index of the last finished iteration: the run continues after it
         start = int(check_checkpoint(args.resume).get("iter", -1)) + 1
+    init_from = default_init(args, env_cfg.device)
+    if init_from:
+        check_checkpoint(init_from)
     from hopnewton.model import read_asset
 
     read_asset(env_cfg.sim.asset)  # a missing or malformed USD fails here, before anything is written
@@ -429,14 +475,16 @@ def train(args: TrainArgs) -> Path | None:
     torch.manual_seed(ppo_cfg["seed"])
     rank = int(os.environ.get("RANK", "0"))
     env = HopEnv(env_cfg)
-    if args.resume and world_size() == 1:  # a checkpoint of another shape fails here, before the run dir exists
+    weights = args.resume or init_from
+    if weights and world_size() == 1:  # a checkpoint of another shape fails here, before the run dir exists
         with contextlib.redirect_stdout(io.StringIO()):
             probe = OnPolicyRunner(env, ppo_cfg, None, device=env_cfg.device)
-        load_checkpoint(probe, args.resume, env_cfg.device)
+        load_checkpoint(probe, weights, env_cfg.device)
     log_dir = None
     if rank == 0:
         log_dir = make_log_dir(args.log_root, args.task, args.run_name)
         config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
+        config["init_from"] = portable_path(init_from) if init_from else None
         config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
         config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
         (log_dir / "config.json").write_text(json.dumps(config, indent=2))
@@ -447,12 +495,20 @@ def train(args: TrainArgs) -> Path | None:
     if args.resume:
         load_checkpoint(runner, args.resume, env_cfg.device)
         runner.current_learning_iteration = start
+    if init_from:
+        load_checkpoint(runner, init_from, env_cfg.device, weights_only=True)
     if log_dir:
         print(
             f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device} | {iterations} iterations "
             f"| logs {log_dir}",
             flush=True,
         )
+        if init_from and not args.init_from:
+            print(
+                f"[hopnewton] starting from the committed policy {portable_path(init_from)} (the CPU default: a "
+                "2-core CPU does not learn to hop from scratch in minutes); --from-scratch starts from random weights",
+                flush=True,
+            )
     printer = runner.logger
     stopped = False
     try:
@@ -481,10 +537,12 @@ def final_checkpoint(run_dir: Path) -> Path:
     return ckpts[-1]
 
 
-def load_checkpoint(runner, path: str, device: str) -> None:
-    """``runner.load`` or TrainError when the checkpoint does not fit this task's networks."""
+def load_checkpoint(runner, path: str, device: str, weights_only: bool = False) -> None:
+    """``runner.load`` (everything, or with ``weights_only`` the actor and critic) or TrainError when the
+    checkpoint does not fit this task's networks."""
+    load_cfg = {"actor": True, "critic": True} if weights_only else None
     try:
-        runner.load(path, map_location=device)
+        runner.load(path, load_cfg=load_cfg, map_location=device)
     except (RuntimeError, KeyError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
         raise TrainError(f"checkpoint {path} does not fit this task's networks: {first}") from None

@@ -1,5 +1,7 @@
 """hop_forward: the paper's full reward; v_x_cmd in [0, 2] m/s, z_tgt in [0.35, 0.65] m."""
 
+import dataclasses
+
 from hopnewton.env import EnvConfig
 from tasks.ppo import default_budget, default_ppo
 
@@ -13,4 +15,4 @@ def ppo_config() -> dict:
 
 
 def budget():
-    return default_budget()
+    return dataclasses.replace(default_budget(), cpu_init_from="hop_in_place")

@@ -1,5 +1,7 @@
 """hop_in_place: the full reward with v_x_cmd = 0."""
 
+import dataclasses
+
 from hopnewton.env import EnvConfig
 from tasks.ppo import default_budget, default_ppo
 
@@ -13,4 +15,4 @@ def ppo_config() -> dict:
 
 
 def budget():
-    return default_budget()
+    return dataclasses.replace(default_budget(), cpu_init_from="hop_in_place")

@@ -35,7 +35,7 @@ def test_committed_model_config_equals_task_defaults(task):
     record = json.loads((d / "record.json").read_text())
     # what `python scripts/train.py --task TASK` builds on the device the model was trained on
     env_cfg, ppo_cfg = build_configs(parse_args(["--task", task, "--device", record["device"]]))
-    assert saved["task"] == task and saved["resume"] is None
+    assert saved["task"] == task and saved["resume"] is None and saved.get("init_from") is None
     assert saved["max_iterations"] == tasks.budget(task).max_iterations
     assert _without_asset_path(saved["env"]) == _without_asset_path(to_jsonable(env_cfg))
     assert saved["ppo"] == to_jsonable(ppo_cfg)

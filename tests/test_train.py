@@ -13,6 +13,7 @@ def _run(tmp_path: Path, *extra: str) -> Path:
     root = tmp_path / "logs"
     before = set(root.glob("hop_forward/*")) if root.exists() else set()
     args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "2", "--device", "cpu", "--no-final-eval"]
+    args.append("--from-scratch")
     assert main([*args, "--log-root", str(root), *extra]) == 0
     (run,) = set(root.glob("hop_forward/*")) - before
     return run
@@ -100,6 +101,8 @@ def test_same_seed_same_first_losses(first_run, tmp_path):
         (["env.sim.physics_dt_s=inf"], "physics_dt_s"),
         (["env.vx_cmd_range=(0.0,inf)"], "vx_cmd_range"),
         (["--run-name", "a/b"], "--run-name must be a plain folder-name suffix"),
+        (["--num-envs", "2147483648"], "--num-envs must be an integer in [1, 2^31 - 1]"),
+        (["--num-envs", "1000000000"], "--num-envs 1000000000 needs about"),
     ],
 )
 def test_bad_input_is_one_clear_line(tmp_path, capsys, args, message):
@@ -149,10 +152,43 @@ def test_asset_is_stored_relative_to_the_project(first_run):
     assert json.loads((first_run / "config.json").read_text())["env"]["sim"]["asset"] == "usd/hopper.usda"
 
 
+def test_cpu_default_starts_from_the_committed_hopping_policy(tmp_path, capsys):
+    """On a CPU, hop_forward starts from the committed hop_in_place actor and critic (issue 18), says so, and
+    records it; --from-scratch and --resume turn it off."""
+    from rsl_rl.runners import OnPolicyRunner
+
+    import tasks
+    from hopnewton import REPO_ROOT
+    from hopnewton.env import HopEnv
+    from hopnewton.train import default_init, parse_args
+
+    run = _run(tmp_path, "--max-iterations", "1")  # _run passes --from-scratch
+    assert json.loads((run / "config.json").read_text())["init_from"] is None
+    root = tmp_path / "logs_default"
+    args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "1", "--device", "cpu"]
+    assert main([*args, "--no-final-eval", "--log-root", str(root)]) == 0
+    (default_run,) = root.glob("hop_forward/*")
+    committed = json.loads((default_run / "config.json").read_text())["init_from"]
+    assert committed.startswith("models/hop_in_place/model_") and committed.endswith(".pt")
+    assert "starting from the committed policy models/hop_in_place/" in capsys.readouterr().out
+    # the run's first checkpoint carries the committed weights after one update, not random ones
+    env_cfg, ppo_cfg = tasks.load("hop_forward")
+    env_cfg.num_envs = 8
+    runner = OnPolicyRunner(HopEnv(env_cfg), ppo_cfg, None, device="cpu")
+    runner.load(str(default_run / "model_0.pt"))
+    start = torch.load(REPO_ROOT / committed, map_location="cpu", weights_only=False)["actor_state_dict"]
+    got = runner.alg.get_policy().state_dict()
+    key = next(k for k in start if k.endswith("weight"))
+    assert torch.allclose(got[key], start[key], atol=0.05)  # one small PPO step away
+    assert default_init(parse_args(["--task", "hop_forward", "--from-scratch"]), "cpu") is None
+    assert default_init(parse_args(["--task", "hop_forward"]), "cuda:0") is None
+    assert default_init(parse_args(["--task", "hop_forward_naive"]), "cpu") is None
+
+
 def test_end_of_run_summary_names_its_evaluation(tmp_path, capsys):
     """Every run ends with a short evaluation of its final policy and one summary line (issue 18)."""
     root = tmp_path / "logs"
-    args = ["--task", "hop_forward", "--num-envs", "4", "--max-iterations", "1", "--device", "cpu"]
+    args = ["--task", "hop_forward", "--num-envs", "4", "--max-iterations", "1", "--device", "cpu", "--from-scratch"]
     assert main([*args, "--log-root", str(root)]) == 0
     out = capsys.readouterr().out
     (line,) = [x for x in out.splitlines() if x.startswith("[hopnewton] final policy")]
