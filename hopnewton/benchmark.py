@@ -22,8 +22,13 @@ the env's world states and with the same applied body wrenches the raw GPU rows 
 One env-step is one control step: ``substeps`` (10) physics steps of 1 ms. Times are wall-clock
 with the device synchronized before and after each repeat of ``steps`` control steps, warm-up
 excluded; a row reports the median over the repeats. A failing measurement (out of memory at
-large N, say) becomes a row with an ``error`` and the run goes on. ``benchmark.json`` is rewritten
-after each N (so a killed run keeps what it measured); ``benchmark.md`` and ``throughput.png`` at the end.
+large N, say) becomes a row with an ``error`` and the run goes on; the exit status is then 1. Bad
+options (an unknown task or device, a size that cannot fit: :func:`hopnewton.limits.check_num_envs`,
+an output folder that cannot be written or already holds results) are refused before anything runs,
+with one line and exit status 2. The outputs go to ``out/benchmarks/<device-name>/`` unless ``--out``
+names another folder (the committed results: ``--out docs/benchmarks/<device-name> --overwrite``).
+``benchmark.json`` is rewritten after each N (so a killed run keeps what it measured); ``benchmark.md``
+and ``throughput.png`` at the end.
 """
 
 from __future__ import annotations
@@ -81,6 +86,10 @@ DEFAULT_SWEEP: tuple[dict, ...] = (
 {} is Newton's defaults."""
 
 
+MUJOCO_C_BYTES_PER_SUBSTEP = 256
+"""Host bytes of one rollout's recorded MuJoCo C state per physics step (~30 float64)."""
+
+
 class BenchmarkError(ValueError):
     """A user error (bad option): printed as one line, exit status 2."""
 
@@ -125,6 +134,8 @@ class BenchConfig:
     mujoco_c_threads: int = 0
     """Threads of the 'all cores' MuJoCo C row; 0 = the cores this process may use."""
     seed: int = 0
+    overwrite: bool = False
+    """Write into a non-empty ``out_dir`` (replacing its benchmark files); without it such a folder is refused."""
     argv: list[str] = field(default_factory=list)
 
     def __post_init__(self):
@@ -144,6 +155,30 @@ class BenchConfig:
             raise BenchmarkError("solver options must be a JSON object")
         if not all(isinstance(s, dict) for s in self.sweep_sets):
             raise BenchmarkError("sweep sets must be a JSON list of objects")
+
+    def check_resources(self) -> None:
+        """The task exists, and the largest env of each kind (with its PPO runner) fits the device; BenchmarkError."""
+        import tasks
+        from hopnewton.limits import PPO_BYTES_PER_ENV_STEP, ResourceError, check_num_envs
+        from hopnewton.sim import SimConfig
+
+        try:
+            _, ppo_cfg = tasks.load(self.task)
+        except tasks.UnknownTaskError as exc:
+            raise BenchmarkError(str(exc)) from None
+        n = max(self.num_envs)
+        ppo = n * int(ppo_cfg["num_steps_per_env"]) * PPO_BYTES_PER_ENV_STEP if self.enabled("train") else 0
+        mjc = self.mujoco_c_batch * self.steps * SimConfig().substeps * MUJOCO_C_BYTES_PER_SUBSTEP
+        sizes = [("--num-envs", n, ppo, 0 if "mujoco-c" in self.skip else mjc)]
+        if self.sweep:
+            sizes.append(("--sweep-num-envs", self.sweep_num_envs, 0, 0))
+        if self.profile:
+            sizes.append(("--profile-num-envs", self.profile_num_envs, 0, 0))
+        try:
+            for label, num_envs, extra, host in sizes:
+                check_num_envs(num_envs, self.device, extra_bytes=extra, host_bytes=host, label=label)
+        except ResourceError as exc:
+            raise BenchmarkError(str(exc)) from None
 
     def enabled(self, measurement: str) -> bool:
         return not any(measurement in GROUPS[g] for g in self.skip)
@@ -794,7 +829,7 @@ def measure_profile(cfg: BenchConfig, top: int = 25) -> dict:
     dev = wp.get_device(cfg.device)
     n = cfg.profile_num_envs
     if not dev.is_cuda:
-        return {"num_envs": n, "error": "skipped: per-kernel timing needs CUDA"}
+        return {"num_envs": n, "error": "skipped: per-kernel timing needs CUDA", "skipped": True}
     try:
         env, _ = _make_env(cfg, n, cfg.solver_options)
         actions = _make_actions(cfg, n)
@@ -1048,6 +1083,17 @@ def write_plot(results: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def failures(results: dict) -> list[str]:
+    """One line per failed measurement of ``results`` (a profile skipped on the CPU is not a failure)."""
+    out = [f"N={r['num_envs']} {r['measurement']}: {r['error']}" for r in results["rows"] if r["error"]]
+    out += [f"MuJoCo C {r['label']}: {r['error']}" for r in results["mujoco_c"] if r.get("error")]
+    out += [f"sweep {json.dumps(r['options'])}: {r['error']}" for r in results["sweep"] if r.get("error")]
+    prof = results.get("profile")
+    if prof and prof.get("error") and not prof.get("skipped"):
+        out.append(f"profile: {prof['error']}")
+    return out
+
+
 def save(results: dict, out_dir: Path, final: bool = False) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     add_ratios(results)
@@ -1168,12 +1214,18 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
     p.add_argument("--mujoco-c-batch", type=int, default=None, help="MuJoCo C rollouts (default 128; --quick 16)")
     p.add_argument("--mujoco-c-threads", type=int, default=0, help="threads of the all-cores row (0: every core)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default docs/benchmarks/<device-name>/)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default out/benchmarks/<device-name>/)")
+    p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
     a = p.parse_args(argv)
 
+    from hopnewton.limits import ResourceError, check_num_envs
     from hopnewton.train import default_device
 
     device = a.device or default_device()
+    try:
+        check_num_envs(1, device)  # an unknown or absent device fails here, with one line
+    except ResourceError as exc:
+        raise BenchmarkError(str(exc)) from None
     cuda = device.startswith("cuda")
 
     def pick(value, default, quick):
@@ -1185,7 +1237,7 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
         num_envs = CUDA_NUM_ENVS if cuda else (QUICK_CPU_NUM_ENVS if a.quick else CPU_NUM_ENVS)
     solver_options = _json_arg(a.solver_options, "--solver-options")
     sweep_sets = tuple(_json_arg(a.sweep_sets, "--sweep-sets")) if a.sweep_sets else DEFAULT_SWEEP
-    out = a.out or REPO_ROOT / "docs" / "benchmarks" / device_name(device)
+    out = a.out or REPO_ROOT / "out" / "benchmarks" / device_name(device)
     return BenchConfig(
         device=device,
         num_envs=num_envs,
@@ -1207,15 +1259,29 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
         mujoco_c_batch=pick(a.mujoco_c_batch, 128, 16),
         mujoco_c_threads=a.mujoco_c_threads,
         seed=a.seed,
+        overwrite=a.overwrite,
         argv=argv,
     )
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
+    """Exit status: 0 when every measurement ran, 1 when one failed, 2 for a bad option (nothing run or written)."""
+    from hopnewton import quiet_warp
+    from hopnewton.cli import run_cli
+    from hopnewton.outputs import OutputError, check_output_dir
+
+    failed: list[str] = []
+
+    def body() -> None:
+        quiet_warp()  # no init banner before a one-line error
         cfg = parse_args(argv)
-    except BenchmarkError as exc:
-        print(f"benchmark: {exc}", file=sys.stderr)
-        return 2
-    run_benchmark(cfg)
-    return 0
+        cfg.check_resources()
+        check_output_dir(cfg.out_dir, cfg.overwrite)
+        failed.extend(failures(run_benchmark(cfg)))
+        if failed:
+            print(f"[bench] {len(failed)} measurement(s) failed:", file=sys.stderr)
+            for line in failed:
+                print(f"[bench]   {line}", file=sys.stderr)
+
+    status = run_cli(body, (BenchmarkError, OutputError))
+    return status or (1 if failed else 0)

@@ -6,13 +6,16 @@ env's device, captured once as a graph (CUDA and CPU) and replayed. Torch sees t
 through zero-copy views; what ``step`` returns are copies (rsl-rl keeps references).
 
 Action mapping (also baked into the exported policy): ``throttle = clip((a + 1) / 2, 0, 1)``,
-so a = 0 is throttle 0.5, close to hover (0.553). Non-finite actions become throttle 0 and are
-counted (``extras["log"]["Health/bad_actions"]``).
+so a = 0 is throttle 0.5, close to hover (0.553). Non-finite actions become throttle 0. Each step logs the
+fraction of this step's action entries (N x 4) that were clipped (finite, outside [-1, 1]) and that were
+non-finite: ``extras["log"]["Health/clipped_actions"]`` and ``["Health/nonfinite_actions"]``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +43,39 @@ TERMINATION_CAUSES: tuple[str, ...] = ("none", "tilt", "low", "high", "lateral",
 CRITIC_EXTRA_DIM = 8  # leg_q, leg_qd, foot_height, lin_vel_w (3), mass_scale, contact dampratio
 
 
+def _check_range(name: str, value, low_above: float | None = None, low_at_least: float | None = None) -> None:
+    """``value`` is a (low, high) pair of finite numbers with low <= high (and low > low_above / >= low_at_least)."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (low, high) pair of numbers, got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{name} must be finite, got {tuple(value)!r}")
+    if lo > hi:
+        raise ValueError(f"{name}: low {lo:g} > high {hi:g}")
+    if low_above is not None and not lo > low_above:
+        raise ValueError(f"{name} must be above {low_above:g}, got {tuple(value)!r}")
+    if low_at_least is not None and not lo >= low_at_least:
+        raise ValueError(f"{name} must be >= {low_at_least:g}, got {tuple(value)!r}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _check_finite_fields(config, prefix: str) -> None:
+    """Every float (alone or in a tuple) of the dataclass ``config`` and its nested dataclasses is finite."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            _check_finite_fields(value, f"{name}.")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+        elif isinstance(value, tuple) and any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+
+
 @dataclass
 class RandomizationConfig:
     """Domain randomization of the paper's uncertain xi = [e, m] and of the motors. Ranges are (low, high)."""
@@ -52,6 +88,15 @@ class RandomizationConfig:
     0.3 is a nominal restitution of 0.35 (docs/EVALUATION.md), so e in [0, 0.3] lies inside the range."""
     motor_gain: tuple[float, float] = (0.95, 1.05)
     """Per-rotor throttle gain (motor-constant spread), resampled at every reset."""
+
+    def __post_init__(self):
+        self.validate()
+
+    def validate(self) -> None:
+        """Each range finite with low <= high; masses and contact damping positive, gains >= 0 (ValueError)."""
+        _check_range("randomization.mass_scale", self.mass_scale, low_above=0.0)
+        _check_range("randomization.contact_dampratio", self.contact_dampratio, low_above=0.0)
+        _check_range("randomization.motor_gain", self.motor_gain, low_at_least=0.0)
 
 
 @dataclass
@@ -91,14 +136,41 @@ class EnvConfig:
     """Capture the step as a Warp graph (CUDA and CPU) and replay it."""
 
     def __post_init__(self):
-        if self.num_envs <= 0:
-            raise ValueError(f"num_envs must be positive, got {self.num_envs}")
-        for name in ("vx_cmd_range", "z_tgt_range", "init_z_range", "init_vz_range"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name}: low {lo} > high {hi}")
-        if self.episode_length_s <= 0:
-            raise ValueError("episode_length_s must be positive")
+        self.validate()
+
+    def validate(self) -> None:
+        """Every float of the config (and of its sub-configs) finite, ranges ordered, physical values positive.
+
+        Raises ValueError naming the field. Run at construction (and so by ``dataclasses.replace`` and the
+        ``key=value`` overrides) and again by :class:`HopEnv`, since callers assign fields after construction.
+        """
+        _check_finite_fields(self, "")
+        if not _is_int(self.num_envs) or not 0 < self.num_envs < 2**31:
+            raise ValueError(f"num_envs must be a positive integer below 2^31, got {self.num_envs!r}")
+        if not _is_int(self.seed) or not 0 <= self.seed < 2**31:
+            raise ValueError(f"seed must be an integer in [0, 2^31), got {self.seed!r}")
+        _check_range("vx_cmd_range", self.vx_cmd_range)
+        _check_range("z_tgt_range", self.z_tgt_range, low_above=0.0)
+        _check_range("init_z_range", self.init_z_range, low_above=0.0)
+        _check_range("init_vz_range", self.init_vz_range)
+        _check_range("init_vx_fraction", self.init_vx_fraction)
+        for name in ("command_resample_s", "init_tilt_rad", "init_yaw_rad", "init_rate_rad_s", "min_body_height_m"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 < self.max_tilt_rad <= math.pi:
+            raise ValueError(f"max_tilt_rad must be in (0, pi], got {self.max_tilt_rad!r}")
+        if not self.max_height_m > self.min_body_height_m:
+            raise ValueError(
+                f"max_height_m ({self.max_height_m!r}) must exceed min_body_height_m ({self.min_body_height_m!r})"
+            )
+        if not self.max_lateral_m > 0.0:
+            raise ValueError(f"max_lateral_m must be positive, got {self.max_lateral_m!r}")
+        if not self.episode_length_s > 0.0 or round(self.episode_length_s / self.sim.control_dt_s) < 1:
+            raise ValueError(
+                f"episode_length_s must be at least one control step ({self.sim.control_dt_s:g} s), "
+                f"got {self.episode_length_s!r}"
+            )
+        self.randomization.validate()
 
 
 # ----------------------------------------------------------------------------------------------- kernels
@@ -109,6 +181,18 @@ def map_actions_kernel(actions: wp.array2d[float], raw_throttle: wp.array2d[floa
     """throttle = (a + 1) / 2 before clipping (clipping and NaN handling: sanitize_throttle_kernel)."""
     env, i = wp.tid()
     raw_throttle[env, i] = 0.5 * (actions[env, i] + 1.0)
+
+
+@wp.kernel
+def nonfinite_actions_kernel(raw_throttle: wp.array2d[float], count: wp.array[wp.int32]):
+    """count[env] = this step's non-finite entries of the env's (N, 4) mapped actions (sanitize_throttle_kernel
+    makes them throttle 0 and counts them together with the clipped ones)."""
+    env = wp.tid()
+    n = wp.int32(0)
+    for i in range(4):
+        if not wp.isfinite(raw_throttle[env, i]):
+            n += 1
+    count[env] = n
 
 
 @wp.kernel
@@ -380,6 +464,7 @@ class HopEnv:
     """rsl-rl VecEnv of ``cfg.num_envs`` hoppers. See the module docstring for one step."""
 
     def __init__(self, cfg: EnvConfig):
+        cfg.validate()  # again: fields may have been assigned since construction
         self.cfg = cfg
         self.device = cfg.device
         self.num_envs = cfg.num_envs
@@ -418,7 +503,8 @@ class HopEnv:
         self.p_elec_mean = zeros((n, 4))
         self.p_mech_mean = zeros((n, 4))
         self.energy_j = zeros(n)
-        self.bad_actions = zeros(n, wp.int32)
+        self.bad_actions = zeros(n, wp.int32)  # this step's clipped + non-finite action entries, per env
+        self.nonfinite_actions = zeros(n, wp.int32)  # this step's non-finite action entries, per env
         self.nonfinite = zeros(n, wp.int32)
         self.v_x_cmd = zeros(n)
         self.z_tgt = zeros(n)
@@ -464,6 +550,7 @@ class HopEnv:
         self._last_terms_t = t(self.last_terms)
         self._last_metrics_t = t(self.last_metrics)
         self._bad_actions_t = t(self.bad_actions)
+        self._nonfinite_actions_t = t(self.nonfinite_actions)
         self._nonfinite_t = t(self.nonfinite)
         self._step_graph = CapturedStep(self._step_device, dev, enabled=cfg.use_graph)
         wp.synchronize_device(dev)
@@ -579,7 +666,9 @@ class HopEnv:
         """Everything of one step after the actions are in ``self.actions``; no host sync (graph-captured)."""
         cfg, n, s = self.cfg, self.num_envs, self.sim
         self._launch(map_actions_kernel, (n, 4), [self.actions], [self.raw_throttle])
+        self.bad_actions.zero_()  # the kernel adds to its count: zeroed, it is this step's
         self._launch(sanitize_throttle_kernel, n, [self.raw_throttle], [self.throttle, self.bad_actions])
+        self._launch(nonfinite_actions_kernel, n, [self.raw_throttle], [self.nonfinite_actions])
         self._launch(motor_gain_kernel, (n, 4), [self.throttle, self.motor_gain], [self.throttle_motor])
         self.thrust_sum.zero_()
         self.p_elec_sum.zero_()
@@ -711,7 +800,10 @@ class HopEnv:
         cause = self._cause_t[done]
         for k, name in enumerate(TERMINATION_CAUSES[1:], start=1):
             log[f"Termination/{name}"] = (cause == k).float()
-        log["Health/bad_actions"] = self._bad_actions_t.sum().float()
+        entries = float(self.num_envs * self.num_actions)
+        nonfinite = self._nonfinite_actions_t.sum()
+        log["Health/clipped_actions"] = (self._bad_actions_t.sum() - nonfinite).float() / entries
+        log["Health/nonfinite_actions"] = nonfinite.float() / entries
         log["Health/nonfinite_resets"] = self._nonfinite_t.sum().float()
         return log
 

@@ -15,6 +15,8 @@ throttle; the env receives ``a = 2 throttle - 1``, the inverse of its action map
 
 Outputs in ``--out DIR``: ``metrics.json``, ``trajectory.npz`` (the recorded arrays, what ``--compare``
 and the figures read), the figures as PNG, with ``--grid`` ``grid.md``, and with ``--compare`` ``comparison.md``.
+The CLI checks ``--out`` (creatable, writable, empty unless ``--overwrite``), the duration and the size
+(:func:`hopnewton.limits.check_num_envs`, with the host recording of every step) before anything runs.
 """
 
 from __future__ import annotations
@@ -83,6 +85,11 @@ SCALAR_METRICS: tuple[str, ...] = (
     "heading_change_rad",
 )
 EVENT_LISTS: tuple[str, ...] = ("touchdown_times", "liftoff_times", "apex_times", "apex_heights", "fall_times")
+RECORD_BYTES_PER_ENV_STEP = 400
+"""Host bytes one env's control step costs a rollout: ~185 B recorded (:class:`Trajectory`: 8 state and 9 step
+arrays of float32, the commands in float64), held twice while ``np.stack`` joins the per-step copies."""
+BODY_Q_BYTES_PER_ENV_STEP = 112
+"""And with ``body_q`` (2 x 7 float32, twice)."""
 
 
 class EvalError(RuntimeError):
@@ -142,6 +149,8 @@ class EvalArgs:
     """Run commands outside the policy's training range (with a warning) instead of refusing."""
     figures: bool = True
     progress: bool = True
+    overwrite: bool = False
+    """Write into a non-empty ``out`` (replacing files of the same name); without it such a folder is refused."""
 
 
 def parse_args(argv: list[str] | None = None) -> EvalArgs:
@@ -178,7 +187,8 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
     p.add_argument("--step-time", type=float, help=f"time of the command step [s] (default {DEFAULT_STEP_TIME})")
     p.add_argument("--transient-fraction", type=float, default=0.3, help="discarded leading fraction (default 0.3)")
     p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
-    p.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "eval", help="output directory")
+    p.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "eval", help="output directory (default out/eval)")
+    p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
     p.add_argument("--no-figures", action="store_true", help="write metrics.json and trajectory.npz only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     a = p.parse_args(argv)
@@ -219,6 +229,7 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
         allow_out_of_range=a.allow_out_of_range,
         figures=not a.no_figures,
         progress=not a.no_progress,
+        overwrite=a.overwrite,
     )
 
 
@@ -264,6 +275,20 @@ def check_args(args: EvalArgs) -> None:
             raise EvalError(f"--step needs two finite speeds V0 V1, got {' '.join(f'{v:g}' for v in args.step)}")
         if not (math.isfinite(args.step_time_s) and 0.0 < args.step_time_s < args.duration_s):
             raise EvalError(f"--step-time must be in (0, --duration {args.duration_s:g}), got {args.step_time_s:g}")
+    check_size(planned_num_envs(args), 0, args.device, label=size_label(args))  # the env alone, before any array
+
+
+def planned_num_envs(args: EvalArgs) -> int:
+    """Envs of the rollout: ``num_envs``, or ``trials`` per speed (--sweep) or per cell (--grid)."""
+    if args.sweep:
+        return args.trials * len(args.sweep_speeds)
+    if args.grid:
+        return args.trials * len(args.grid_speeds) * len(args.grid_heights)
+    return args.num_envs
+
+
+def size_label(args: EvalArgs) -> str:
+    return "--trials x speeds =" if args.sweep else "--trials x cells =" if args.grid else "--num-envs"
 
 
 def restitution_to_dampratio(e: float) -> float:
@@ -1312,6 +1337,28 @@ def command_plan(args: EvalArgs, source: PolicySource) -> CommandPlan:
     return CommandPlan(vx_env, np.full(len(vx_env), z), vx_focus, z, vx_range)
 
 
+def control_steps(duration_s: float, control_dt_s: float) -> int:
+    """Control steps of a ``duration_s`` rollout; EvalError if that is not even one step."""
+    num_steps = int(round(duration_s / control_dt_s))
+    if num_steps < 1:
+        raise EvalError(f"--duration {duration_s:g} s is shorter than one control step ({control_dt_s:g} s)")
+    return num_steps
+
+
+def check_size(
+    num_envs: int, num_steps: int, device: str, record_body_q: bool = False, label: str = "--num-envs"
+) -> None:
+    """EvalError (one line) if the env and the host recording of its ``num_steps`` steps do not fit this machine."""
+    from hopnewton.limits import ResourceError, check_num_envs
+
+    per_step = RECORD_BYTES_PER_ENV_STEP + (BODY_Q_BYTES_PER_ENV_STEP if record_body_q else 0)
+    try:
+        record = num_envs * (num_steps + 1) * per_step if num_steps else 0
+        check_num_envs(num_envs, device, host_bytes=record, label=label)
+    except ResourceError as exc:
+        raise EvalError(f"{exc}; the recording of {num_steps} steps included" if num_steps else str(exc)) from None
+
+
 def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: bool = False) -> dict:
     """One evaluation (a single command, ``--sweep``, ``--grid`` or ``--step``) into ``args.out``.
 
@@ -1325,10 +1372,11 @@ def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: 
     torch.manual_seed(args.seed)
     z_range = (float(plan.z_env.min()), float(plan.z_env.max()))
     env_cfg = build_env_config(source, args, len(plan.vx_env), plan.vx_range, z_range)
+    num_steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
+    check_size(len(plan.vx_env), num_steps, args.device, record_body_q, size_label(args))
     t_start = time.time()
     env = make_env(env_cfg, args)
     policy = make_policy(source, env)
-    num_steps = int(round(args.duration_s / env.control_dt))
     vx_cmd = plan.vx_env
     if args.step is not None:
         v0, v1 = args.step
@@ -1652,9 +1700,11 @@ def main(argv: list[str] | None = None) -> int:
     from hopnewton import quiet_warp
     from hopnewton.cli import run_cli
     from hopnewton.model import AssetError
+    from hopnewton.outputs import OutputError, check_output_dir
 
     def body():
         args = parse_args(argv)
+        check_output_dir(args.out, args.overwrite)
         quiet_warp()
         if args.compare:
             print(compare(args), end="")
@@ -1667,4 +1717,4 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"[hopnewton] {mode_line}")
             print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
 
-    return run_cli(body, (EvalError, AssetError))
+    return run_cli(body, (EvalError, AssetError, OutputError))

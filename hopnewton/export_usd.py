@@ -35,6 +35,7 @@ from hopnewton.evaluate import BUILTIN_POLICIES, EvalArgs, EvalError, Trajectory
 _PHYSICS_PREFIXES = ("physics:", "mjc:", "newton:", "material:binding")
 TRAIL_WIDTH_M = 0.004
 SPEED_CMAP = "turbo"
+STILL_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg")  # what matplotlib's Agg backend writes
 
 
 @dataclass
@@ -362,6 +363,8 @@ class ExportArgs:
     """PNG still (default: next to the USD file, <stem>_still.png); 'none' to skip."""
     allow_out_of_range: bool = False
     progress: bool = True
+    overwrite: bool = False
+    """Replace an existing ``out`` / ``still``; without it an existing file is refused."""
 
 
 def parse_args(argv: list[str] | None = None) -> ExportArgs:
@@ -382,6 +385,7 @@ def parse_args(argv: list[str] | None = None) -> ExportArgs:
     p.add_argument("--still", help="PNG still path (default <out stem>_still.png; 'none' to skip)")
     p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace --out and --still if they exist")
     a = p.parse_args(argv)
     still = None if a.still == "none" else Path(a.still) if a.still else a.out.with_name(a.out.stem + "_still.png")
     return ExportArgs(
@@ -400,7 +404,26 @@ def parse_args(argv: list[str] | None = None) -> ExportArgs:
         still,
         a.allow_out_of_range,
         not a.no_progress,
+        a.overwrite,
     )
+
+
+def check_outputs(args: ExportArgs) -> None:
+    """The stage and the still can be written (and may be replaced), before anything is rolled out; EvalError."""
+    from hopnewton.outputs import OutputError, check_output_file
+
+    if args.out.suffix not in (".usd", ".usda", ".usdc"):
+        raise EvalError(f"--out must end in .usd, .usda or .usdc, got {args.out.name}")
+    if args.still is not None and args.still.suffix.lower() not in STILL_SUFFIXES:
+        raise EvalError(f"--still must end in {', '.join(STILL_SUFFIXES)} (or be 'none'), got {args.still.name}")
+    if args.still is not None and args.still.resolve() == args.out.resolve():
+        raise EvalError("--still and --out name the same file")
+    try:
+        check_output_file(args.out, args.overwrite, "--out")
+        if args.still is not None:
+            check_output_file(args.still, args.overwrite, "--still")
+    except OutputError as exc:
+        raise EvalError(str(exc)) from None
 
 
 def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
@@ -409,12 +432,11 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
 
     from hopnewton import evaluate as ev
 
-    if args.out.suffix not in (".usd", ".usda", ".usdc"):
-        raise EvalError(f"--out must end in .usd, .usda or .usdc, got {args.out.name}")
+    check_outputs(args)
     if not (args.fps > 0 and math.isfinite(args.fps)):
         raise EvalError(f"--fps must be positive, got {args.fps}")
-    if not args.spacing_m >= 0:
-        raise EvalError(f"--spacing must be >= 0, got {args.spacing_m}")
+    if not (args.spacing_m >= 0 and math.isfinite(args.spacing_m)):
+        raise EvalError(f"--spacing must be a finite number >= 0, got {args.spacing_m}")
     eargs = EvalArgs(
         checkpoint=args.checkpoint,
         policy=args.policy,
@@ -438,9 +460,10 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
     ev.check_command("--z", z, source.z_range, source, args.allow_out_of_range)
     torch.manual_seed(args.seed)
     env_cfg = ev.build_env_config(source, eargs, args.num_envs, (vx, vx), z)
+    steps = ev.control_steps(args.duration_s, env_cfg.sim.control_dt_s)
+    ev.check_size(args.num_envs, steps, args.device, record_body_q=True)
     env = ev.make_env(env_cfg, eargs)
     policy = ev.make_policy(source, env)
-    steps = int(round(args.duration_s / env.control_dt))
     bar = ev.ProgressBar(steps, f"{source.label} ", enabled=args.progress)
     traj = ev.rollout(env, policy, steps, np.full(args.num_envs, vx), np.full(args.num_envs, z), True, bar)
     frames = sample_frames(traj, args.fps, args.spacing_m)

@@ -1,8 +1,10 @@
 """The hopper asset: USD -> Newton builder, plus the rotor layout read from the same stage.
 
 The USD file (``usd/hopper.usda``) is the single source for geometry and mass. This module
-checks that the stage has what the simulator relies on and fails with one clear message
-(:class:`AssetError`) naming what is missing.
+checks that the stage has what the simulator relies on, and that its physical values make sense
+(finite rotor positions; positive finite masses, inertias, foot radius, rest length, leg stiffness
+and compression limit; damping >= 0), and fails with one clear message (:class:`AssetError`)
+naming the prim, the attribute and the value.
 """
 
 from __future__ import annotations
@@ -109,6 +111,7 @@ def read_asset(path: str | Path) -> HopperAsset:
             raise AssetError(f"{path}: {child.GetPath()} hopnewton:spinDirection must be +1 or -1, got {spin}")
         local = UsdGeom.Xformable(child).GetLocalTransformation()
         pos = np.array(Gf.Vec3d(local.ExtractTranslation()), dtype=np.float64)
+        _check_finite(path, str(child.GetPath()), "xformOp:translate", pos)
         rotors[index] = (pos, spin)
     if sorted(rotors) != list(range(NUM_ROTORS)):
         raise AssetError(
@@ -121,19 +124,69 @@ def read_asset(path: str | Path) -> HopperAsset:
         raise AssetError(f"{path}: rotor spins {rotor_spin.tolist()} do not cancel (need two of each sign)")
 
     local_pos0 = np.array(_attr(leg, "physics:localPos0", path), dtype=np.float64)
-    return HopperAsset(
+    _check_finite(path, LEG_JOINT_PATH, "physics:localPos0", local_pos0)
+    asset = HopperAsset(
         path=path,
         rotor_pos_b=rotor_pos,
         rotor_spin=rotor_spin,
-        body_mass_kg=float(_attr(body, "physics:mass", path)),
-        foot_mass_kg=float(_attr(foot, "physics:mass", path)),
-        foot_radius_m=float(_attr(collider, "radius", path)),
-        leg_rest_length_m=float(-local_pos0[2]),
-        leg_stiffness_n_m=float(_attr(leg, "mjc:stiffness", path)),
-        leg_damping_ns_m=float(_attr(leg, "newton:damping", path)),
-        leg_max_compression_m=float(_attr(leg, "physics:upperLimit", path)),
+        body_mass_kg=_positive(path, BODY_PATH, "physics:mass", _attr(body, "physics:mass", path)),
+        foot_mass_kg=_positive(path, FOOT_PATH, "physics:mass", _attr(foot, "physics:mass", path)),
+        foot_radius_m=_positive(path, FOOT_COLLIDER_PATH, "radius", _attr(collider, "radius", path)),
+        leg_rest_length_m=_positive(path, LEG_JOINT_PATH, "rest length -physics:localPos0[2]", -local_pos0[2]),
+        leg_stiffness_n_m=_positive(path, LEG_JOINT_PATH, "mjc:stiffness", _attr(leg, "mjc:stiffness", path)),
+        leg_damping_ns_m=_positive(
+            path, LEG_JOINT_PATH, "newton:damping", _attr(leg, "newton:damping", path), allow_zero=True
+        ),
+        leg_max_compression_m=_positive(
+            path, LEG_JOINT_PATH, "physics:upperLimit", _attr(leg, "physics:upperLimit", path)
+        ),
         body_inertia_kgm2=np.array(_attr(body, "physics:diagonalInertia", path), dtype=np.float64),
     )
+    _check_inertia(path, BODY_PATH, asset.body_inertia_kgm2)
+    if foot.GetAttribute("physics:diagonalInertia").HasAuthoredValue():
+        _check_inertia(path, FOOT_PATH, np.array(foot.GetAttribute("physics:diagonalInertia").Get(), np.float64))
+    lower = leg.GetAttribute("physics:lowerLimit")
+    if lower and lower.HasAuthoredValue():
+        lo = float(lower.Get())
+        if not (np.isfinite(lo) and 0.0 <= lo < asset.leg_max_compression_m):
+            raise AssetError(
+                f"{path}: {LEG_JOINT_PATH} physics:lowerLimit must be in [0, physics:upperLimit "
+                f"{asset.leg_max_compression_m:g}), got {lo:g}"
+            )
+    if asset.leg_max_compression_m >= asset.leg_rest_length_m:
+        raise AssetError(
+            f"{path}: {LEG_JOINT_PATH} physics:upperLimit {asset.leg_max_compression_m:g} m must be below the leg's "
+            f"rest length {asset.leg_rest_length_m:g} m"
+        )
+    return asset
+
+
+def _check_finite(file: Path, prim: str, name: str, value: np.ndarray) -> None:
+    if not np.all(np.isfinite(value)):
+        text = "(" + ", ".join(f"{v:g}" for v in np.ravel(value)) + ")"
+        raise AssetError(f"{file}: {prim} {name} must be finite, got {text}")
+
+
+def _positive(file: Path, prim: str, name: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a float, or AssetError naming the prim, the attribute and the value if not finite and > 0."""
+    value = float(value)
+    ok = np.isfinite(value) and (value >= 0.0 if allow_zero else value > 0.0)
+    if not ok:
+        need = "a finite number >= 0" if allow_zero else "a positive finite number"
+        raise AssetError(f"{file}: {prim} {name} must be {need}, got {value:g}")
+    return value
+
+
+def _check_inertia(file: Path, prim: str, diag: np.ndarray) -> None:
+    """Principal moments positive, finite, and each at most the sum of the other two (a rigid body's inertia)."""
+    text = "(" + ", ".join(f"{v:g}" for v in np.ravel(diag)) + ")"
+    if diag.shape != (3,) or not np.all(np.isfinite(diag)) or not np.all(diag > 0.0):
+        raise AssetError(f"{file}: {prim} physics:diagonalInertia must be 3 positive finite numbers, got {text}")
+    if np.any(diag > diag.sum() - diag + 1e-12 * diag.sum()):
+        raise AssetError(
+            f"{file}: {prim} physics:diagonalInertia {text} violates the triangle inequality "
+            "(each moment must be at most the sum of the other two)"
+        )
 
 
 def build_model(asset: HopperAsset, num_envs: int, device: str, requires_grad: bool = False):

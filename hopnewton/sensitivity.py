@@ -39,7 +39,10 @@ touchdown-and-stance trajectory by L-BFGS on the log-parameters, with gradients 
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -47,7 +50,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from hopnewton import DEFAULT_ASSET
+from hopnewton import DEFAULT_ASSET, REPO_ROOT
 
 BODY_PATH = "/World/Hopper/body"
 FOOT_PATH = "/World/Hopper/foot"
@@ -876,15 +879,14 @@ FULL = {
 }
 
 
-def run_study(
+def study_settings(
     quick: bool = False,
     device: str = "cpu",
     leg_k_n_m: list[float] | None = None,
     v_td_m_s: list[float] | None = None,
     seeds: list[int] | None = None,
-    log=print,
-) -> dict:
-    """The whole experiment: sweep J_xi over (k, v_td), gradient checks, eq. (1), identification."""
+) -> tuple[list[float], list[float], list[int]]:
+    """The sweep's stiffnesses, speeds and seeds (the preset's where None), checked; ValueError for a bad one."""
     preset = QUICK if quick else FULL
     leg_k_n_m = list(preset["leg_k_n_m"] if leg_k_n_m is None else leg_k_n_m)
     v_td_m_s = list(preset["v_td_m_s"] if v_td_m_s is None else v_td_m_s)
@@ -899,6 +901,20 @@ def run_study(
         wp.get_device(device)
     except Exception as exc:  # Warp raises ValueError or RuntimeError depending on the identifier
         raise ValueError(f"unknown Warp device {device!r}: {exc}") from None
+    return leg_k_n_m, v_td_m_s, seeds
+
+
+def run_study(
+    quick: bool = False,
+    device: str = "cpu",
+    leg_k_n_m: list[float] | None = None,
+    v_td_m_s: list[float] | None = None,
+    seeds: list[int] | None = None,
+    log=print,
+) -> dict:
+    """The whole experiment: sweep J_xi over (k, v_td), gradient checks, eq. (1), identification."""
+    preset = QUICK if quick else FULL
+    leg_k_n_m, v_td_m_s, seeds = study_settings(quick, device, leg_k_n_m, v_td_m_s, seeds)
     t_start = time.perf_counter()
     cfg = ImpactConfig(device=device)
     icfg = IdentConfig(seeds=seeds, duration_s=preset["id_duration_s"])
@@ -1200,3 +1216,105 @@ def markdown_tables(results: dict) -> str:
             "| NLL/sample, foot cut | " + " | ".join(f"{r['nll_cut']:.4f}" for r in diag["loss_steps"]) + " |",
         ]
     return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+
+FIGURE_NAMES = ("sensitivity_condition.png", "sensitivity_gradcheck.png", "sensitivity_identification.png")
+"""What :func:`make_figures` writes into the figure folder."""
+DEFAULT_OUT = REPO_ROOT / "out" / "sensitivity"
+"""Default outputs (a smoke run never replaces the committed docs/sensitivity.json and docs/figures/)."""
+
+
+class SensitivityError(ValueError):
+    """A user error: printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, no usage block
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+@dataclass
+class SensitivityArgs:
+    """What one ``scripts/sensitivity.py`` call does."""
+
+    quick: bool = False
+    """3 stiffnesses x 2 speeds, one identification seed (< 1 min)."""
+    device: str = "cpu"
+    stiffness: list[float] | None = None
+    """Leg stiffnesses [N/m] (override the preset)."""
+    velocity: list[float] | None = None
+    """Touchdown speeds [m/s] (override the preset)."""
+    seeds: list[int] | None = None
+    """Identification noise seeds (override the preset)."""
+    json: Path = DEFAULT_OUT / "sensitivity.json"
+    """Results JSON; the committed one is docs/sensitivity.json (pass it explicitly, with --overwrite)."""
+    fig_dir: Path = DEFAULT_OUT / "figures"
+    """Folder of the three figures; the committed ones are in docs/figures."""
+    tables: Path | None = None
+    """Print the markdown tables of an existing results JSON and exit (writes nothing)."""
+    overwrite: bool = False
+    """Replace an existing results JSON and figures; without it they are refused."""
+
+
+def parse_args(argv: list[str] | None = None) -> SensitivityArgs:
+    d = SensitivityArgs()
+    p = _Parser(description="Impact sensitivity J_xi = d qdot+/d(kd, m_b) of the hopper and parameter identification.")
+    p.add_argument("--quick", action="store_true", help="small sweep and one identification seed (< 1 min)")
+    p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
+    p.add_argument("--stiffness", type=float, nargs="+", help="leg stiffnesses [N/m] (overrides the preset)")
+    p.add_argument("--velocity", type=float, nargs="+", help="touchdown speeds [m/s] (overrides the preset)")
+    p.add_argument("--seeds", type=int, nargs="+", help="identification noise seeds (overrides the preset)")
+    p.add_argument("--json", type=Path, default=d.json, help="output JSON (default out/sensitivity/sensitivity.json)")
+    p.add_argument("--fig-dir", type=Path, default=d.fig_dir, help="figure folder (default out/sensitivity/figures)")
+    p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown tables of a results JSON and exit")
+    p.add_argument("--overwrite", action="store_true", help="replace the JSON and figures if they exist")
+    a = p.parse_args(argv)
+    return SensitivityArgs(
+        a.quick, a.device, a.stiffness, a.velocity, a.seeds, a.json, a.fig_dir, a.tables, a.overwrite
+    )
+
+
+def check_outputs(args: SensitivityArgs) -> None:
+    """The JSON and the figures can be written, and are absent unless ``--overwrite``; before the study runs."""
+    from hopnewton.outputs import OutputError, check_output_dir, check_output_file
+
+    try:
+        check_output_file(args.json, args.overwrite, "--json")
+        check_output_dir(args.fig_dir, overwrite=True, flag="--fig-dir")  # a shared figure folder may hold others
+        for name in FIGURE_NAMES:
+            check_output_file(args.fig_dir / name, args.overwrite, "--fig-dir")
+    except OutputError as exc:
+        raise SensitivityError(str(exc)) from None
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hopnewton.cli import run_cli
+
+    def body() -> None:
+        args = parse_args(argv)
+        wp.config.log_level = wp.LOG_WARNING  # no init banner or per-module load lines
+        if args.tables:
+            try:
+                print(markdown_tables(json.loads(Path(args.tables).read_text())), end="")
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                raise SensitivityError(f"cannot read results {args.tables}: {exc}") from None
+            return
+        try:
+            study_settings(args.quick, args.device, args.stiffness, args.velocity, args.seeds)
+        except ValueError as exc:
+            raise SensitivityError(str(exc)) from None
+        check_outputs(args)
+        try:
+            results = run_study(args.quick, args.device, args.stiffness, args.velocity, args.seeds)
+        except ValueError as exc:
+            raise SensitivityError(str(exc)) from None
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=1) + "\n")
+        for path in make_figures(results, args.fig_dir):
+            print(f"wrote {path}")
+        print(f"wrote {args.json} ({results['runtime_s']:.1f} s)")
+
+    return run_cli(body, (SensitivityError,))

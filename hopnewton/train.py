@@ -289,11 +289,16 @@ def default_init(args: TrainArgs, device: str) -> str | None:
     return str(final_checkpoint(REPO_ROOT / "models" / task))
 
 
-def max_iterations(args: TrainArgs) -> int:
-    """--max-iterations, else the task's budget."""
+def max_iterations(args: TrainArgs, device: str = "cuda") -> int:
+    """--max-iterations, else the task's budget on ``device`` (``TrainBudget.cpu_max_iterations`` on a CPU)."""
     import tasks
 
-    return args.max_iterations if args.max_iterations is not None else tasks.budget(args.task).max_iterations
+    if args.max_iterations is not None:
+        return args.max_iterations
+    budget = tasks.budget(args.task)
+    if device == "cpu" and budget.cpu_max_iterations is not None:
+        return budget.cpu_max_iterations
+    return budget.max_iterations
 
 
 def paper_reward(task: str):
@@ -451,7 +456,7 @@ def run_record(
 def train(args: TrainArgs) -> Path | None:
     """One training run. Everything that can be checked is checked before the run directory is made."""
     env_cfg, ppo_cfg = build_configs(args)
-    iterations = max_iterations(args)
+    iterations = max_iterations(args, env_cfg.device)
     check_device(env_cfg.device)
     check_size(env_cfg.num_envs, env_cfg.device, ppo_cfg["num_steps_per_env"])
     check_log_root(args.log_root)

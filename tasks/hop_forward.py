@@ -15,4 +15,5 @@ def ppo_config() -> dict:
 
 
 def budget():
-    return dataclasses.replace(default_budget(), cpu_init_from="hop_in_place")
+    # on a CPU: 800 iterations (about 5.5 min on 2 cores) from the committed hop_in_place policy (docs/TRAINING.md)
+    return dataclasses.replace(default_budget(), cpu_init_from="hop_in_place", cpu_max_iterations=800)

@@ -1,4 +1,5 @@
-"""The benchmark's quick CPU path: every layer is measured, the report files are written, failures become rows."""
+"""The benchmark's quick CPU path: every layer is measured, the report files are written, failures become rows
+and exit status 1."""
 
 import json
 
@@ -62,9 +63,10 @@ def test_markdown_and_plot_are_written(report):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 1000
 
 
-def test_a_failing_measurement_becomes_an_error_row(tmp_path):
+def test_a_failing_measurement_becomes_an_error_row(tmp_path, capsys):
     argv = QUICK + ["--out", str(tmp_path), "--skip", "train", "--solver-options", '{"cone": "no-such-cone"}']
-    assert main(argv) == 0
+    assert main(argv) == 1  # the run goes on, writes its report, and says it failed
+    assert "measurement(s) failed" in capsys.readouterr().err
     results = json.loads((tmp_path / "benchmark.json").read_text())
     assert results["rows"] and all(r["error"] and "env build" in r["error"] for r in results["rows"])
     assert "train" not in {r["measurement"] for r in results["rows"]}

@@ -65,14 +65,22 @@ def test_timed_out_env_is_reset(env):
 
 def test_nan_actions_are_counted_and_never_reach_physics(env):
     env.episode_length_buf = torch.zeros(4, dtype=torch.int32)
-    before = int(env.bad_actions.numpy().sum())
     actions = torch.zeros(4, 4)
     actions[1, 2] = float("nan")
     actions[2, 0] = float("inf")
-    obs, rew, _, _ = env.step(actions)
-    assert int(env.bad_actions.numpy().sum()) - before == 2
+    actions[0, 1] = 1.5  # clipped to throttle 1
+    actions[3, :] = -7.0  # clipped to throttle 0
+    obs, rew, _, extras = env.step(actions)
+    log = extras["log"]
+    assert log["Health/nonfinite_actions"].item() == pytest.approx(2 / 16)
+    assert log["Health/clipped_actions"].item() == pytest.approx(5 / 16)
+    assert "Health/bad_actions" not in log
     assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
-    assert env.throttle.numpy()[1, 2] == 0.0
+    assert env.throttle.numpy()[1, 2] == 0.0 and env.throttle.numpy()[0, 1] == 1.0
+    # Per step, not cumulative: a clean step logs zero.
+    _, _, _, extras = env.step(torch.zeros(4, 4))
+    assert extras["log"]["Health/nonfinite_actions"].item() == 0.0
+    assert extras["log"]["Health/clipped_actions"].item() == 0.0
 
 
 def test_nonfinite_state_resets_and_counts(env):
