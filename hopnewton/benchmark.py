@@ -33,7 +33,6 @@ and ``throughput.png`` at the end.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import copy
 import dataclasses
@@ -54,6 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.cli import ArgumentParser
 
 CUDA_NUM_ENVS = (1024, 4096, 16384, 65536)
 CPU_NUM_ENVS = (16, 64, 256)
@@ -1170,7 +1170,7 @@ def _join(values) -> str:
 
 def parse_args(argv: list[str] | None = None) -> BenchConfig:
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         description="Throughput of the hopper stack on one device, from raw mujoco_warp to a PPO iteration, "
         "against MuJoCo C on the same machine.",
     )

@@ -21,7 +21,6 @@ The CLI checks ``--out`` (creatable, writable, empty unless ``--overwrite``), th
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import json
@@ -38,6 +37,7 @@ import numpy as np
 
 from hopnewton import REPO_ROOT
 from hopnewton import evaluate_grid as grid
+from hopnewton.cli import ArgumentParser
 from hopnewton.config import run_env_config
 from hopnewton.evaluate_grid import GRID_HEIGHTS, GRID_SPEEDS
 
@@ -154,7 +154,7 @@ class EvalArgs:
 
 
 def parse_args(argv: list[str] | None = None) -> EvalArgs:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         description="Evaluate a hopping policy or baseline: metrics.json and the paper's figures.",
         epilog="Examples: --checkpoint logs/hop_forward/RUN/model_300.pt --vx 1.5 --z 0.4 | --policy hover "
         "| --checkpoint RUN --sweep | --compare RUN_A/model_300.pt RUN_B/model_300.pt hover",

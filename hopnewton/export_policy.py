@@ -10,11 +10,12 @@ section rsl-rl can build an actor from; and that actor takes the checkpoint's we
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import json
 from pathlib import Path
+
+from hopnewton.cli import ArgumentParser
 
 
 class ExportError(ValueError):
@@ -110,9 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     from hopnewton.model import AssetError
     from hopnewton.outputs import OutputError
 
-    p = argparse.ArgumentParser(
-        description="Export a training checkpoint as TorchScript + ONNX (observation -> throttle)."
-    )
+    p = ArgumentParser(description="Export a training checkpoint as TorchScript + ONNX (observation -> throttle).")
     p.add_argument("checkpoint", type=Path, help="RUN/model_N.pt (its folder holds the run's config.json)")
     p.add_argument(
         "out_dir", type=Path, nargs="?", help="output folder (default: exported_<stem>/ beside the checkpoint)"

@@ -22,7 +22,6 @@ no dangling relationship to the asset's /World/Looks material.
 
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import DEFAULT_ASSET
+from hopnewton.cli import ArgumentParser
 from hopnewton.evaluate import BUILTIN_POLICIES, EvalArgs, EvalError, Trajectory
 
 _PHYSICS_PREFIXES = ("physics:", "mjc:", "newton:", "material:binding")
@@ -368,7 +368,7 @@ class ExportArgs:
 
 
 def parse_args(argv: list[str] | None = None) -> ExportArgs:
-    p = argparse.ArgumentParser(description="Roll out a policy and write a time-sampled USD stage (+ a PNG still).")
+    p = ArgumentParser(description="Roll out a policy and write a time-sampled USD stage (+ a PNG still).")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--checkpoint", help="model_*.pt, exported policy.pt, or a run directory")
     src.add_argument("--policy", choices=BUILTIN_POLICIES, help="built-in baseline: zero (passive) or hover")

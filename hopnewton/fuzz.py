@@ -21,13 +21,14 @@ must be zero: the exit status is 1 otherwise. Counts stay on the device until th
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+
+from hopnewton.cli import ArgumentParser
 
 NONFINITE = (math.nan, math.inf, -math.inf)
 EXTREME = (1.0e6, -1.0e6, 3.0e38, -3.0e38)
@@ -239,7 +240,7 @@ def summary(report: dict) -> str:
 
 def parse_args(argv: list[str] | None = None) -> tuple[FuzzConfig, Path | None, bool]:
     d = FuzzConfig()
-    p = argparse.ArgumentParser(description="Fuzz the env with hostile actions, commands and states.")
+    p = ArgumentParser(description="Fuzz the env with hostile actions, commands and states.")
     p.add_argument("--task", default=d.task)
     p.add_argument("--device", default=d.device, help="cpu or cuda:K (default cpu)")
     p.add_argument("--num-envs", type=int, default=d.num_envs)

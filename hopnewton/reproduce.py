@@ -15,7 +15,6 @@ it all without the bulky trajectories. The repository itself (``docs/RESULTS.md`
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -27,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.cli import ArgumentParser
 from hopnewton.train import final_checkpoint
 
 HEADLINE = {"hop_in_place": (0.0, 0.4)}
@@ -195,7 +195,7 @@ class ReproduceArgs:
 def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
     import tasks
 
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         description="Train every task side by side with its defaults, evaluate each, write RESULTS.md.",
     )
     p.add_argument("--out", type=Path, default=None, help="output directory (default out/reproduce/<time>)")
@@ -326,7 +326,7 @@ def _read_json(path: Path) -> dict:
 
 
 def _worker_main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser()
+    p = ArgumentParser()
     p.add_argument("--worker", required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--device", required=True)

@@ -10,7 +10,6 @@ with seed ``seed + RANK``; rsl-rl averages gradients over NCCL and only rank 0 l
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import json
@@ -24,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT, quiet_warp
+from hopnewton.cli import ArgumentParser
 from hopnewton.config import OverrideError, apply_override, to_jsonable
 
 
@@ -53,7 +53,7 @@ class TrainArgs:
 
 
 def parse_args(argv: list[str] | None = None) -> TrainArgs:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         description="Train a hopping policy with rsl-rl PPO.",
         epilog="Trailing key=value pairs override config fields, e.g. env.reward.w_phase=0 "
         "ppo.algorithm.learning_rate=3e-4 (see config.json of a run for every key).",

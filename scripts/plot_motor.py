@@ -15,11 +15,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hopnewton import REPO_ROOT  # noqa: E402
+from hopnewton.cli import ArgumentParser
 from hopnewton.motor import MotorConfig, efficiency_peak, motor_power, motor_power_from_omega  # noqa: E402
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "docs" / "motor_efficiency.png")
     parser.add_argument("--mass-kg", type=float, default=0.099, help="robot mass for the hover point (Table I)")
     parser.add_argument("--g", type=float, default=9.81, help="gravity [m/s^2]")

@@ -1,14 +1,14 @@
 """Plot training curves: ``python scripts/plot_training.py --out FIG.png LABEL=RUN_DIR [LABEL=RUN_DIR ...]``."""
 
-import argparse
 import sys
 from pathlib import Path
 
+from hopnewton.cli import ArgumentParser
 from hopnewton.curves import plot_runs
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__)
+    p = ArgumentParser(description=__doc__)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
     args = p.parse_args()
