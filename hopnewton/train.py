@@ -530,7 +530,11 @@ def train(args: TrainArgs) -> Path | None:
         (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
         if args.final_eval:
-            final_summary(log_dir, args.task, env_cfg)
+            try:
+                final_summary(log_dir, args.task, env_cfg)
+            except Exception as exc:  # the run is saved and exported; a failed look at it must not hide that
+                first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
+                print(f"[hopnewton] the final evaluation failed ({type(exc).__name__}: {first})", flush=True)
     return log_dir
 
 
