@@ -25,7 +25,7 @@ excluded; a row reports the median over the repeats. A failing measurement (out 
 large N, say) becomes a row with an ``error`` and the run goes on; the exit status is then 1. Bad
 options (an unknown task or device, a size that cannot fit: :func:`hopnewton.limits.check_num_envs`,
 an output folder that cannot be written or already holds results) are refused before anything runs,
-with one line and exit status 2. The outputs go to ``out/benchmarks/<device-name>/`` unless ``--out``
+with one line and exit status 2. The outputs go to a new ``out/benchmarks/<device-name>/<time>/`` unless ``--out``
 names another folder (the committed results: ``--out docs/benchmarks/<device-name> --overwrite``).
 ``benchmark.json`` is rewritten after each N (so a killed run keeps what it measured); ``benchmark.md``
 and ``throughput.png`` at the end.
@@ -54,6 +54,7 @@ from pathlib import Path
 
 from hopnewton import REPO_ROOT
 from hopnewton.cli import ArgumentParser
+from hopnewton.outputs import fresh_dir
 
 CUDA_NUM_ENVS = (1024, 4096, 16384, 65536)
 CPU_NUM_ENVS = (16, 64, 256)
@@ -1214,7 +1215,9 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
     p.add_argument("--mujoco-c-batch", type=int, default=None, help="MuJoCo C rollouts (default 128; --quick 16)")
     p.add_argument("--mujoco-c-threads", type=int, default=0, help="threads of the all-cores row (0: every core)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default out/benchmarks/<device-name>/)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: a new out/benchmarks/<device-name>/<time>/)"
+    )
     p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
     a = p.parse_args(argv)
 
@@ -1237,7 +1240,7 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
         num_envs = CUDA_NUM_ENVS if cuda else (QUICK_CPU_NUM_ENVS if a.quick else CPU_NUM_ENVS)
     solver_options = _json_arg(a.solver_options, "--solver-options")
     sweep_sets = tuple(_json_arg(a.sweep_sets, "--sweep-sets")) if a.sweep_sets else DEFAULT_SWEEP
-    out = a.out or REPO_ROOT / "out" / "benchmarks" / device_name(device)
+    out = a.out or fresh_dir(REPO_ROOT / "out" / "benchmarks" / device_name(device))
     return BenchConfig(
         device=device,
         num_envs=num_envs,

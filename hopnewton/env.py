@@ -165,9 +165,10 @@ class EnvConfig:
             )
         if not self.max_lateral_m > 0.0:
             raise ValueError(f"max_lateral_m must be positive, got {self.max_lateral_m!r}")
-        if not self.episode_length_s > 0.0 or round(self.episode_length_s / self.sim.control_dt_s) < 1:
+        steps = self.episode_length_s / self.sim.control_dt_s if self.episode_length_s > 0.0 else 0.0
+        if not 0.5 <= steps < 2**31 - 1:  # int32 episode counters
             raise ValueError(
-                f"episode_length_s must be at least one control step ({self.sim.control_dt_s:g} s), "
+                f"episode_length_s must be from one control step ({self.sim.control_dt_s:g} s) to 2^31 - 2 of them, "
                 f"got {self.episode_length_s!r}"
             )
         self.randomization.validate()

@@ -40,6 +40,7 @@ from hopnewton import evaluate_grid as grid
 from hopnewton.cli import ArgumentParser
 from hopnewton.config import run_env_config
 from hopnewton.evaluate_grid import GRID_HEIGHTS, GRID_SPEEDS
+from hopnewton.outputs import fresh_dir
 
 G = 9.81
 DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
@@ -187,7 +188,9 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
     p.add_argument("--step-time", type=float, help=f"time of the command step [s] (default {DEFAULT_STEP_TIME})")
     p.add_argument("--transient-fraction", type=float, default=0.3, help="discarded leading fraction (default 0.3)")
     p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
-    p.add_argument("--out", type=Path, default=REPO_ROOT / "out" / "eval", help="output directory (default out/eval)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output directory (default: a new out/eval/<YYYY-mm-dd_HH-MM-SS>/)"
+    )
     p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
     p.add_argument("--no-figures", action="store_true", help="write metrics.json and trajectory.npz only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -224,7 +227,7 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
         step=tuple(a.step) if a.step is not None else None,
         step_time_s=DEFAULT_STEP_TIME if a.step_time is None else a.step_time,
         compare=list(a.compare),
-        out=a.out,
+        out=a.out if a.out is not None else fresh_dir(REPO_ROOT / "out" / "eval"),
         transient_fraction=a.transient_fraction,
         allow_out_of_range=a.allow_out_of_range,
         figures=not a.no_figures,
@@ -239,6 +242,8 @@ def check_args(args: EvalArgs) -> None:
         raise EvalError("--num-envs and --trials must be positive")
     if not (math.isfinite(args.duration_s) and args.duration_s > 0):
         raise EvalError(f"--duration must be positive, got {args.duration_s}")
+    if not 0 <= args.seed < 2**31:
+        raise EvalError(f"--seed must be in [0, 2^31), got {args.seed}")
     if not 0.0 <= args.transient_fraction < 1.0:
         raise EvalError(f"--transient-fraction must be in [0, 1), got {args.transient_fraction}")
     if args.mass_scale is not None and not (math.isfinite(args.mass_scale) and args.mass_scale > 0):

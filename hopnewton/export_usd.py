@@ -418,6 +418,8 @@ def check_outputs(args: ExportArgs) -> None:
         raise EvalError(f"--still must end in {', '.join(STILL_SUFFIXES)} (or be 'none'), got {args.still.name}")
     if args.still is not None and args.still.resolve() == args.out.resolve():
         raise EvalError("--still and --out name the same file")
+    if not 0 <= args.seed < 2**31:
+        raise EvalError(f"--seed must be in [0, 2^31), got {args.seed}")
     try:
         check_output_file(args.out, args.overwrite, "--out")
         if args.still is not None:

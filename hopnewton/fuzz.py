@@ -72,6 +72,8 @@ class FuzzConfig:
                 raise FuzzError(f"--{name.replace('_', '-')} must be in [0, 1], got {value}")
         if self.p_extreme + self.p_nonfinite > 1.0:
             raise FuzzError("--p-extreme + --p-nonfinite must be at most 1")
+        if not 0 <= self.seed < 2**31:
+            raise FuzzError(f"--seed must be in [0, 2^31), got {self.seed}")
         from hopnewton.limits import ResourceError, check_num_envs
 
         try:

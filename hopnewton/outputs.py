@@ -9,6 +9,7 @@ output folder that is not empty, is refused with one line (:class:`OutputError`)
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 
@@ -56,4 +57,15 @@ def check_output_file(path: str | Path, overwrite: bool = False, flag: str = "--
             raise OutputError(f"{flag} {path} is not writable")
     else:
         _check_creatable(path, flag)
+    return path
+
+
+def fresh_dir(base: str | Path) -> Path:
+    """``base/<YYYY-mm-dd_HH-MM-SS>`` (``_2``, ``_3``, ... when taken): a script's default output folder, so that a
+    run without ``--out`` never meets the results of an earlier one. Nothing is created here."""
+    base = Path(base)
+    stamp = time.strftime("%Y-%m-%d_%H-%M-%S")
+    path, k = base / stamp, 2
+    while path.exists():
+        path, k = base / f"{stamp}_{k}", k + 1
     return path

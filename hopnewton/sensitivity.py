@@ -1267,13 +1267,18 @@ def parse_args(argv: list[str] | None = None) -> SensitivityArgs:
     p.add_argument("--stiffness", type=float, nargs="+", help="leg stiffnesses [N/m] (overrides the preset)")
     p.add_argument("--velocity", type=float, nargs="+", help="touchdown speeds [m/s] (overrides the preset)")
     p.add_argument("--seeds", type=int, nargs="+", help="identification noise seeds (overrides the preset)")
-    p.add_argument("--json", type=Path, default=d.json, help="output JSON (default out/sensitivity/sensitivity.json)")
-    p.add_argument("--fig-dir", type=Path, default=d.fig_dir, help="figure folder (default out/sensitivity/figures)")
+    p.add_argument("--json", type=Path, help="output JSON (default: sensitivity.json in a new out/sensitivity/<time>/)")
+    p.add_argument("--fig-dir", type=Path, help="figure folder (default: figures/ in that same new folder)")
     p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown tables of a results JSON and exit")
     p.add_argument("--overwrite", action="store_true", help="replace the JSON and figures if they exist")
     a = p.parse_args(argv)
+    from hopnewton.outputs import fresh_dir
+
+    run_dir = fresh_dir(DEFAULT_OUT) if a.json is None or a.fig_dir is None else None
+    json_path = a.json if a.json is not None else run_dir / "sensitivity.json"
+    fig_dir = a.fig_dir if a.fig_dir is not None else run_dir / "figures"
     return SensitivityArgs(
-        a.quick, a.device, a.stiffness, a.velocity, a.seeds, a.json, a.fig_dir, a.tables, a.overwrite
+        a.quick, a.device, a.stiffness, a.velocity, a.seeds, json_path, fig_dir, a.tables, a.overwrite
     )
 
 

@@ -290,13 +290,15 @@ def default_init(args: TrainArgs, device: str) -> str | None:
 
 
 def max_iterations(args: TrainArgs, device: str = "cuda") -> int:
-    """--max-iterations, else the task's budget on ``device`` (``TrainBudget.cpu_max_iterations`` on a CPU)."""
+    """--max-iterations, else the task's budget: ``TrainBudget.cpu_max_iterations`` for a CPU run that starts from
+    the committed policy (``default_init``), ``max_iterations`` otherwise (a GPU, or a CPU run from scratch)."""
     import tasks
 
     if args.max_iterations is not None:
         return args.max_iterations
     budget = tasks.budget(args.task)
-    if device == "cpu" and budget.cpu_max_iterations is not None:
+    committed_start = default_init(args, device) is not None and not args.init_from
+    if device == "cpu" and committed_start and budget.cpu_max_iterations is not None:
         return budget.cpu_max_iterations
     return budget.max_iterations
 

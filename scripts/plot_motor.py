@@ -15,17 +15,30 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hopnewton import REPO_ROOT  # noqa: E402
-from hopnewton.cli import ArgumentParser
+from hopnewton.cli import ArgumentParser  # noqa: E402
 from hopnewton.motor import MotorConfig, efficiency_peak, motor_power, motor_power_from_omega  # noqa: E402
+from hopnewton.outputs import OutputError, check_output_file, fresh_dir  # noqa: E402
 
 
 def main() -> None:
     parser = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=REPO_ROOT / "docs" / "motor_efficiency.png")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="figure (default: a new out/motor/<time>/motor_efficiency.png; the committed one: "
+        "--out docs/motor_efficiency.png --overwrite)",
+    )
+    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
     parser.add_argument("--mass-kg", type=float, default=0.099, help="robot mass for the hover point (Table I)")
     parser.add_argument("--g", type=float, default=9.81, help="gravity [m/s^2]")
     parser.add_argument("--dpi", type=int, default=120)
     args = parser.parse_args()
+    args.out = args.out or fresh_dir(REPO_ROOT / "out" / "motor") / "motor_efficiency.png"
+    try:
+        check_output_file(args.out, args.overwrite, "--out")
+    except OutputError as exc:
+        parser.exit(2, f"error: {exc}\n")
 
     cfg = MotorConfig()
     curve = motor_power_from_omega(np.linspace(0.0, cfg.omega_max, 733), cfg)
@@ -72,6 +85,7 @@ def main() -> None:
         ax.grid(alpha=0.3)
         ax.set_xlim(0.0, cfg.omega_max)
     fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=args.dpi)
     print(f"hover: {hover['omega']:.1f} rad/s, {hover['p_elec']:.4f} W/rotor, {4 * hover['p_elec']:.3f} W total")

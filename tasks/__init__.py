@@ -20,7 +20,7 @@ class TrainBudget:
     cuda_num_envs: int = 4096
     cpu_num_envs: int = 64
     cpu_max_iterations: int | None = None
-    """PPO iterations on a CPU (None: ``max_iterations``)."""
+    """PPO iterations of a CPU run that starts from ``cpu_init_from`` (None: ``max_iterations``)."""
     cpu_init_from: str | None = None
     """On a CPU, start from the actor and critic of this task's committed policy (``models/<task>/``), the way
     Isaac Lab offers pretrained checkpoints: a 2-core CPU cannot learn to hop from scratch in minutes. None: from

@@ -63,7 +63,15 @@ def test_default_outputs_are_outside_docs():
     }
     for name, path in defaults.items():
         assert path.is_relative_to(out), f"{name} defaults to {path}, not under out/"
-    assert bench.parse_args(["--device", "cpu", "--quick"]).out_dir == out / "benchmarks" / "cpu"
+        assert not path.exists(), f"{name} defaults to an existing {path}: a second run would be refused"
+    assert bench.parse_args(["--device", "cpu", "--quick"]).out_dir.parent == out / "benchmarks" / "cpu"
+    # two default evaluations never share a folder
+    first = ev.parse_args(["--policy", "hover"]).out
+    first.mkdir(parents=True)
+    try:
+        assert ev.parse_args(["--policy", "hover"]).out != first
+    finally:
+        first.rmdir()
     assert xp.default_out_dir(Path("logs/t/run/model_5.pt")) == Path("logs/t/run/exported_model_5")
     assert fuzz.parse_args([])[1] is None  # the fuzz writes nothing unless --json is given
 
@@ -156,7 +164,7 @@ def test_benchmark_typo_in_task_writes_nothing(tmp_path, capsys):
         (ev.main, ["--policy", "hover", "--num-envs", 2**31], "must be an integer in [1, 2^31 - 1]"),
         (ev.main, ["--policy", "hover", "--num-envs", 10**4, "--duration", 10**5], "the recording of 10000000 steps"),
         (ev.main, ["--policy", "hover", "--sweep", "--trials", 10**8], "--trials x speeds = 400000000 needs"),
-        (ev.main, ["--policy", "hover", "--device", "cuda:7"], "device cuda:7 is not available"),
+        (ev.main, ["--policy", "hover", "--device", "cuda:99"], "device cuda:99 is not available"),
         (ev.main, ["--policy", "hover", "--device", "gpu"], "unknown device 'gpu'"),
         (xu.main, ["--policy", "hover", "--out", "TMP/x.usda", "--num-envs", 2**31], "2^31 - 1"),
         (bench.main, ["--device", "cpu", "--num-envs", 10**9], "--num-envs 1000000000 needs about"),
@@ -186,7 +194,9 @@ def test_sizes_that_cannot_fit_are_refused(main, argv, expected, tmp_path, capsy
 def test_a_float_num_envs_is_an_argparse_error(capsys):
     with pytest.raises(SystemExit) as exc:
         ev.main(["--policy", "hover", "--num-envs", "1e9"])
-    assert exc.value.code == 2 and "invalid int value: '1e9'" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1
+    assert err.startswith("error: argument --num-envs: invalid int value: '1e9'") and "--help" in err
 
 
 @pytest.mark.parametrize("script", ["evaluate", "export_usd"])
@@ -385,7 +395,7 @@ def _sim_cfg(**kw):
         (_env_cfg, {"init_z_range": (-0.1, 0.5)}, "init_z_range must be above 0"),
         (_env_cfg, {"max_tilt_rad": 0.0}, "max_tilt_rad must be in (0, pi]"),
         (_env_cfg, {"max_height_m": 0.01}, "max_height_m (0.01) must exceed min_body_height_m"),
-        (_env_cfg, {"episode_length_s": 0.001}, "episode_length_s must be at least one control step"),
+        (_env_cfg, {"episode_length_s": 0.001}, "episode_length_s must be from one control step"),
         (_env_cfg, {"max_lateral_m": math.nan}, "max_lateral_m must be finite"),
         (_sim_cfg, {"physics_dt_s": math.nan}, "physics_dt_s must be"),
     ],
@@ -425,3 +435,18 @@ def test_fuzz_at_toy_size_leaks_nothing():
 def test_fuzz_bad_options(capsys):
     _refused(fuzz.main, ["--p-nonfinite", "1.5"], capsys, "--p-nonfinite must be in [0, 1]")
     _refused(fuzz.main, ["--task", "hop_sideways"], capsys, "unknown task")
+
+
+@pytest.mark.parametrize(
+    "main, argv, expected",
+    [
+        (ev.main, ["--policy", "hover", "--seed", "-1", "--out", "TMP/e"], "--seed must be in [0, 2^31)"),
+        (ev.main, ["--policy", "hover", "--duration", "1e308", "--out", "TMP/e"], "episode_length_s must be from"),
+        (xu.main, ["--policy", "hover", "--seed", "100000000000000000000000", "--out", "TMP/x.usda"], "--seed must be"),
+        (fuzz.main, ["--seed", "-1"], "--seed must be in [0, 2^31)"),
+    ],
+    ids=["evaluate-seed", "evaluate-huge-duration", "export_usd-seed", "fuzz-seed"],
+)
+def test_seeds_and_huge_durations_are_one_line(main, argv, expected, tmp_path, capsys):
+    _refused(main, [str(a).replace("TMP", str(tmp_path)) for a in argv], capsys, expected)
+    assert not any(tmp_path.iterdir())
