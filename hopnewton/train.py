@@ -364,29 +364,6 @@ def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
     return {"jit": jit_path, "onnx": onnx_path}
 
 
-def export_checkpoint(checkpoint: Path, out_dir: Path | None = None) -> dict[str, Path]:
-    """Export a run's ``model_*.pt`` (its run dir holds ``config.json``) as TorchScript + ONNX into ``out_dir``
-    (default: ``exported_<checkpoint stem>/`` beside it)."""
-    checkpoint = Path(checkpoint)
-    check_checkpoint(str(checkpoint))
-    config_path = checkpoint.parent / "config.json"
-    if not config_path.is_file():
-        raise TrainError(f"no config.json beside {checkpoint}: cannot tell its task and PPO config")
-    config = json.loads(config_path.read_text())
-    from rsl_rl.runners import OnPolicyRunner
-
-    from hopnewton.config import run_env_config
-    from hopnewton.env import HopEnv
-
-    quiet_warp()
-    env_cfg = run_env_config(config["task"], config["env"])
-    env_cfg.num_envs, env_cfg.device = 1, "cpu"
-    with contextlib.redirect_stdout(io.StringIO()):
-        runner = OnPolicyRunner(HopEnv(env_cfg), config["ppo"], None, device="cpu")
-        runner.load(str(checkpoint), map_location="cpu")
-    return export_policy(runner, out_dir or checkpoint.parent / f"exported_{checkpoint.stem}", config["task"], env_cfg)
-
-
 def git_commit() -> str:
     """$HOPNEWTON_COMMIT when set, else HEAD of the checkout (with ``-dirty`` for uncommitted changes), else unknown.
     A GPU host gets a copy of the working tree whose .git (if any) is not this checkout's: the caller names the

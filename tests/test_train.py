@@ -256,9 +256,9 @@ def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
 
 
 def test_export_checkpoint_matches_end_of_run_export(first_run, tmp_path):
-    from hopnewton.train import export_checkpoint
+    from hopnewton.export_policy import export
 
-    paths = export_checkpoint(first_run / "model_1.pt", tmp_path / "exp")
+    paths = export(first_run / "model_1.pt", tmp_path / "exp")
     obs = torch.randn(5, 18)
     a = torch.jit.load(str(paths["jit"]))(obs)
     b = torch.jit.load(str(first_run / "exported" / "policy.pt"))(obs)
