@@ -585,7 +585,9 @@ def final_summary(log_dir: Path, task: str, env_cfg) -> dict:
         flush=True,
     )
     print(
-        f"[hopnewton] evaluate: python scripts/evaluate.py --checkpoint {ckpt} --vx {vx:g} --z {z:g} --num-envs 16\n"
+        f"[hopnewton] evaluate: python scripts/evaluate.py --checkpoint {ckpt} --vx {vx:g} --z {z:g} --num-envs 16"
+        + ("" if env_cfg.device == "cpu" else f" --device {env_cfg.device}")
+        + "\n"
         f"[hopnewton] USD:      python scripts/export_usd.py --checkpoint {ckpt} --out {log_dir / 'hop.usda'}\n"
         f"[hopnewton] export:   {log_dir / 'exported'} (TorchScript, ONNX); python scripts/export_policy.py {ckpt}",
         flush=True,
