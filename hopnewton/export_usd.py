@@ -31,6 +31,7 @@ import numpy as np
 from hopnewton import DEFAULT_ASSET
 from hopnewton.cli import ArgumentParser
 from hopnewton.evaluate import BUILTIN_POLICIES, EvalArgs, EvalError, Trajectory
+from hopnewton.sim import SimConfig
 
 _PHYSICS_PREFIXES = ("physics:", "mjc:", "newton:", "material:binding")
 TRAIL_WIDTH_M = 0.004
@@ -437,6 +438,9 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
     check_outputs(args)
     if not (args.fps > 0 and math.isfinite(args.fps)):
         raise EvalError(f"--fps must be positive, got {args.fps}")
+    max_fps = 1.0 / SimConfig().control_dt_s  # frames show recorded control steps: more would repeat them
+    if args.fps > max_fps:
+        raise EvalError(f"--fps must be at most the control rate, {max_fps:g} Hz, got {args.fps:g}")
     if not (args.spacing_m >= 0 and math.isfinite(args.spacing_m)):
         raise EvalError(f"--spacing must be a finite number >= 0, got {args.spacing_m}")
     eargs = EvalArgs(

@@ -444,8 +444,9 @@ def test_fuzz_bad_options(capsys):
         (ev.main, ["--policy", "hover", "--duration", "1e308", "--out", "TMP/e"], "episode_length_s must be from"),
         (xu.main, ["--policy", "hover", "--seed", "100000000000000000000000", "--out", "TMP/x.usda"], "--seed must be"),
         (fuzz.main, ["--seed", "-1"], "--seed must be in [0, 2^31)"),
+        (xu.main, ["--policy", "hover", "--fps", "1e10", "--out", "TMP/x.usda"], "at most the control rate, 100 Hz"),
     ],
-    ids=["evaluate-seed", "evaluate-huge-duration", "export_usd-seed", "fuzz-seed"],
+    ids=["evaluate-seed", "evaluate-huge-duration", "export_usd-seed", "fuzz-seed", "export_usd-fps"],
 )
 def test_seeds_and_huge_durations_are_one_line(main, argv, expected, tmp_path, capsys):
     _refused(main, [str(a).replace("TMP", str(tmp_path)) for a in argv], capsys, expected)
