@@ -1633,17 +1633,20 @@ def compare(args: EvalArgs) -> str:
     """Evaluate (or load) every item of ``args.compare`` with the same settings; table and figures in ``args.out``."""
     check_args(args)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    runs: list[tuple[str, dict, Trajectory | None]] = []
-    used: set[str] = set()
+    # every item is read or resolved before anything is evaluated or written: a typo in the last one costs nothing
+    items: list[tuple[Path, tuple[dict, Trajectory | None] | None, PolicySource | None]] = []
     for item in args.compare:
         path = Path(item)
         is_result = (path.is_file() and path.suffix == ".json") or (path.is_dir() and (path / "metrics.json").is_file())
-        if is_result:
-            metrics, traj = _load_result(path)
+        items.append((path, _load_result(path), None) if is_result else (path, None, resolve_policy(item, args.task)))
+    out.mkdir(parents=True, exist_ok=True)
+    runs: list[tuple[str, dict, Trajectory | None]] = []
+    used: set[str] = set()
+    for _path, loaded, source in items:
+        if loaded is not None:
+            metrics, traj = loaded
             label = metrics["policy"]["label"]
         else:
-            source = resolve_policy(item, args.task)
             label = source.label
             sub = out / _slug(label)
             k = 2

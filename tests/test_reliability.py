@@ -67,11 +67,13 @@ def test_default_outputs_are_outside_docs():
     assert bench.parse_args(["--device", "cpu", "--quick"]).out_dir.parent == out / "benchmarks" / "cpu"
     # two default evaluations never share a folder
     first = ev.parse_args(["--policy", "hover"]).out
+    made = [p for p in (first.parent.parent, first.parent) if not p.exists()]
     first.mkdir(parents=True)
     try:
         assert ev.parse_args(["--policy", "hover"]).out != first
     finally:
-        first.rmdir()
+        for p in (first, *reversed(made)):
+            p.rmdir()
     assert xp.default_out_dir(Path("logs/t/run/model_5.pt")) == Path("logs/t/run/exported_model_5")
     assert fuzz.parse_args([])[1] is None  # the fuzz writes nothing unless --json is given
 
