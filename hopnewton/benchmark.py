@@ -629,7 +629,9 @@ def _measure_train(env, ppo_cfg: dict, cfg: BenchConfig) -> dict:
     ppo_cfg["seed"] = cfg.seed
     torch.manual_seed(cfg.seed)
     mem0 = _mem_used(dev)
-    with tempfile.TemporaryDirectory(prefix="hopnewton-bench-") as log_dir:
+    # ignore_cleanup_errors: a file TensorBoard's writer thread flushes while the folder is removed (seen once in CI:
+    # "Directory not empty") must not turn a finished measurement into a failed row
+    with tempfile.TemporaryDirectory(prefix="hopnewton-bench-", ignore_cleanup_errors=True) as log_dir:
         # A real (TensorBoard) log dir, so the logger's per-step bookkeeping is timed as in training.
         with contextlib.redirect_stdout(io.StringIO()):  # the runner prints its models
             runner = OnPolicyRunner(env, ppo_cfg, log_dir, device=cfg.device)
