@@ -14,6 +14,12 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
+def first_line(exc: BaseException) -> str:
+    """``Type: first line of the message`` (at most 200 characters of it), for one-line user errors."""
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text.splitlines()[0][:200]}" if text else type(exc).__name__
+
+
 def run_cli(body: Callable[[], object], user_errors: tuple[type[BaseException], ...]) -> int:
     """Run ``body``; a ``user_errors`` exception prints ``error: <message>`` and returns 2, Ctrl-C returns 130."""
     try:

@@ -37,7 +37,7 @@ import numpy as np
 
 from hopnewton import REPO_ROOT
 from hopnewton import evaluate_grid as grid
-from hopnewton.cli import ArgumentParser
+from hopnewton.cli import ArgumentParser, first_line
 from hopnewton.config import run_env_config
 from hopnewton.evaluate_grid import GRID_HEIGHTS, GRID_SPEEDS
 from hopnewton.outputs import fresh_dir
@@ -336,11 +336,6 @@ class PolicySource:
     run_config: dict | None = None  # config.json of the training run
 
 
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return f"{type(exc).__name__}: {text.splitlines()[0][:200]}" if text else type(exc).__name__
-
-
 def _task_ranges(task: str) -> tuple[tuple[float, float], tuple[float, float]]:
     import tasks
 
@@ -358,7 +353,7 @@ def _run_config(directory: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise EvalError(f"cannot read {path}: {_first_line(exc)}") from None
+        raise EvalError(f"cannot read {path}: {first_line(exc)}") from None
 
 
 def _check_task(task: str | None, wanted: str | None, what: Path) -> str:
@@ -490,7 +485,7 @@ def make_policy(source: PolicySource, env) -> Policy:
                 runner = OnPolicyRunner(env, ppo_cfg, None, device=env.device)
                 runner.load(str(source.path), map_location=env.device)
         except Exception as exc:
-            raise EvalError(f"cannot rebuild the actor of {source.path}: {_first_line(exc)}") from None
+            raise EvalError(f"cannot rebuild the actor of {source.path}: {first_line(exc)}") from None
         module = ThrottlePolicy(runner.alg.get_policy().as_jit()).to(env.device).eval()
 
     @torch.no_grad()
@@ -520,7 +515,7 @@ def build_env_config(
     try:
         env_cfg = run_env_config(source.task, run_env)
     except (TypeError, ValueError) as exc:
-        raise EvalError(f"config.json of {source.path} does not fit task {source.task}: {_first_line(exc)}") from None
+        raise EvalError(f"config.json of {source.path} does not fit task {source.task}: {first_line(exc)}") from None
     dt = env_cfg.sim.control_dt_s
     try:
         env_cfg = replace(
@@ -548,7 +543,7 @@ def make_env(env_cfg, args: EvalArgs):
     try:
         env = HopEnv(env_cfg)
     except ValueError as exc:
-        raise EvalError(_first_line(exc)) from None
+        raise EvalError(first_line(exc)) from None
     env.episode_length_buf = torch.zeros(env.num_envs, dtype=torch.int32)  # every env starts its episode now
     mass = env.mass_scale.numpy().copy()
     damp = env.dampratio.numpy().copy()
@@ -1544,7 +1539,7 @@ def _load_result(path: Path) -> tuple[dict, Trajectory | None]:
     try:
         metrics = json.loads(metrics_path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise EvalError(f"cannot read {metrics_path}: {_first_line(exc)}") from None
+        raise EvalError(f"cannot read {metrics_path}: {first_line(exc)}") from None
     if "mean_power_w" not in metrics:
         raise EvalError(f"{metrics_path} is not an evaluation metrics.json (no mean_power_w)")
     npz = metrics_path.parent / "trajectory.npz"

@@ -56,15 +56,17 @@ def host_memory_bytes() -> int | None:
 
 
 def cuda_free_bytes(device: str) -> int:
-    """Free memory of CUDA device ``device`` ("cuda" or "cuda:K") [B]; ResourceError if there is no such device."""
+    """Free memory of CUDA device ``device`` ("cuda" or "cuda:K") [B]; ResourceError if there is no such device
+    (torch and Warp must both see it)."""
     import torch
+    import warp as wp
 
     m = re.fullmatch(r"cuda(?::(\d+))?", device)
     if m is None:
         raise ResourceError(f"unknown device '{device}': use cpu or cuda:K")
     count = torch.cuda.device_count() if torch.cuda.is_available() else 0
     index = int(m.group(1) or 0)
-    if index >= count:
+    if index >= count or not wp.is_cuda_available():
         raise ResourceError(f"device {device} is not available here ({count} CUDA device(s) seen by torch): use cpu")
     free, _total = torch.cuda.mem_get_info(torch.device("cuda", index))
     return int(free)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT, quiet_warp
-from hopnewton.cli import ArgumentParser
+from hopnewton.cli import ArgumentParser, first_line
 from hopnewton.config import OverrideError, apply_override, to_jsonable
 
 
@@ -220,25 +220,9 @@ def check_ppo(ppo: dict, num_envs: int) -> None:
         )
 
 
-def check_device(device: str) -> None:
-    """``cpu`` or an existing ``cuda:K`` that both torch and Warp see; else TrainError."""
-    import re
-
-    if device == "cpu":
-        return
-    m = re.fullmatch(r"cuda:(\d+)", device)
-    if not m:
-        raise TrainError(f"unknown device '{device}': use cpu or cuda:K")
-    import torch
-    import warp as wp
-
-    count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-    if not wp.is_cuda_available() or int(m.group(1)) >= count:
-        raise TrainError(f"device {device} is not available here ({count} CUDA device(s) seen by torch): use cpu")
-
-
 def check_size(num_envs: int, device: str, steps_per_env: int) -> None:
-    """The env and PPO's rollout storage fit the device's memory (``hopnewton.limits``); else TrainError."""
+    """The device exists (cpu, or a cuda:K that torch and Warp see) and the env and PPO's rollout storage fit its
+    memory (``hopnewton.limits``); else TrainError."""
     from hopnewton.limits import PPO_BYTES_PER_ENV_STEP, ResourceError, check_num_envs
 
     try:
@@ -326,9 +310,7 @@ def check_checkpoint(path: str) -> dict:
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=False)
     except Exception as exc:
-        raise TrainError(
-            f"cannot read checkpoint {p}: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
-        ) from None
+        raise TrainError(f"cannot read checkpoint {p}: {first_line(exc)}") from None
     if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
         raise TrainError(f"{p} is not an rsl-rl checkpoint (no actor_state_dict)")
     return ckpt
@@ -436,7 +418,6 @@ def train(args: TrainArgs) -> Path | None:
     """One training run. Everything that can be checked is checked before the run directory is made."""
     env_cfg, ppo_cfg = build_configs(args)
     iterations = max_iterations(args, env_cfg.device)
-    check_device(env_cfg.device)
     check_size(env_cfg.num_envs, env_cfg.device, ppo_cfg["num_steps_per_env"])
     check_log_root(args.log_root)
     start = 0
@@ -512,8 +493,7 @@ def train(args: TrainArgs) -> Path | None:
             try:
                 final_summary(log_dir, args.task, env_cfg)
             except Exception as exc:  # the run is saved and exported; a failed look at it must not hide that
-                first = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else ""
-                print(f"[hopnewton] the final evaluation failed ({type(exc).__name__}: {first})", flush=True)
+                print(f"[hopnewton] the final evaluation failed ({first_line(exc)})", flush=True)
     return log_dir
 
 
@@ -532,8 +512,7 @@ def load_checkpoint(runner, path: str, device: str, weights_only: bool = False) 
     try:
         runner.load(path, load_cfg=load_cfg, map_location=device)
     except (RuntimeError, KeyError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
-        raise TrainError(f"checkpoint {path} does not fit this task's networks: {first}") from None
+        raise TrainError(f"checkpoint {path} does not fit this task's networks: {first_line(exc)}") from None
 
 
 def portable_path(path) -> str:
