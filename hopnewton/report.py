@@ -31,7 +31,7 @@ CURVES = (
 )
 
 
-def _load(path: Path) -> dict | None:
+def read_json(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
@@ -68,13 +68,13 @@ class Run:
     def __init__(self, out: Path, task: str):
         self.task = task
         self.dir = out / "tasks" / task
-        self.status = _load(self.dir / "status.json") or {}
+        self.status = read_json(self.dir / "status.json") or {}
         self.run_dir = out / self.status["run_dir"] if self.status.get("run_dir") else None
-        self.record = _load(self.run_dir / "record.json") if self.run_dir else None
-        self.config = _load(self.run_dir / "config.json") if self.run_dir else None
+        self.record = read_json(self.run_dir / "record.json") if self.run_dir else None
+        self.config = read_json(self.run_dir / "config.json") if self.run_dir else None
 
     def eval(self, name: str) -> dict | None:
-        return _load(self.dir / "eval" / name / "metrics.json")
+        return read_json(self.dir / "eval" / name / "metrics.json")
 
     def eval_dir(self, name: str) -> Path:
         return self.dir / "eval" / name
@@ -204,7 +204,7 @@ def _eval_cmd(run: Run, name: str) -> str:
 
     args = evaluations(run.task, FULL, Path(run.model_path()))[name]
     args = [a for a in args if a != "--no-progress"]
-    device = (_load(run.dir.parent.parent / "reproduce.json") or {}).get("device", "cpu")
+    device = (read_json(run.dir.parent.parent / "reproduce.json") or {}).get("device", "cpu")
     return "python scripts/evaluate.py " + " ".join([*args, "--device", device])
 
 

@@ -113,12 +113,11 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``.
     What an earlier worker finished there (the training, evaluations that succeeded) is kept, not redone."""
     from hopnewton import evaluate
+    from hopnewton.report import read_json
 
     task_dir = out / "tasks" / task
     task_dir.mkdir(parents=True, exist_ok=True)
-    status = {"task": task, "stage": "train", "evaluations": {}}
-    if (task_dir / "status.json").is_file():
-        status = json.loads((task_dir / "status.json").read_text())
+    status = read_json(task_dir / "status.json") or {"task": task, "stage": "train", "evaluations": {}}
     if status["stage"] != "train":
         print(f"[reproduce] {task}: trained earlier in {status['run_dir']}", flush=True)
         run_dir = out / status["run_dir"]
@@ -299,7 +298,7 @@ def reproduce(args: ReproduceArgs) -> Path:
             raise ReproduceError(f"cannot make {args.out}: {exc.strerror or exc}") from None
         print(f"[reproduce] {len(args.tasks)} tasks side by side on {device} -> {args.out}", flush=True)
         codes = run_workers(args, device)
-        earlier = _read_json(args.out / "reproduce.json")
+        earlier = report.read_json(args.out / "reproduce.json") or {}
         runs = [*earlier.get("runs", []), {"argv": args.argv, "wall_clock_s": round(time.time() - t0, 1)}]
         record = {"device": device, "quick": args.quick, "runs": runs}
         record["wall_clock_s"] = round(sum(r["wall_clock_s"] for r in runs), 1)
@@ -319,10 +318,6 @@ def reproduce(args: ReproduceArgs) -> Path:
     print(f"[reproduce] {results} and {path} ({path.stat().st_size / 2**20:.1f} MiB)", flush=True)
     print(f"[reproduce] done in {time.time() - t0:.0f} s", flush=True)
     return path
-
-
-def _read_json(path: Path) -> dict:
-    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def _worker_main(argv: list[str]) -> int:
