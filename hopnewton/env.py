@@ -23,6 +23,7 @@ import torch
 import warp as wp
 from tensordict import TensorDict
 
+from hopnewton.curriculum import CommandCurriculum, CurriculumTracker
 from hopnewton.graph import CapturedStep
 from hopnewton.motor import MotorConfig, motor_params, motor_substep_kernel, sanitize_throttle_kernel
 from hopnewton.observations import OBS_DIM, observation_kernel
@@ -108,7 +109,9 @@ class EnvConfig:
     seed: int = 0
     episode_length_s: float = 10.0
     vx_cmd_range: tuple[float, float] = (0.0, 2.0)
-    """Forward-speed command range [m/s] (world x)."""
+    """Forward-speed command range [m/s] (world x); ``curriculum`` widens the sampled part of it during training."""
+    curriculum: CommandCurriculum = field(default_factory=CommandCurriculum)
+    """The forward-speed command curriculum (hopnewton/curriculum.py); a no-op for a single command."""
     z_tgt_range: tuple[float, float] = (0.35, 0.65)
     """Target specific energy / apex height range [m]."""
     command_resample_s: float = 5.0
@@ -172,6 +175,7 @@ class EnvConfig:
                 f"got {self.episode_length_s!r}"
             )
         self.randomization.validate()
+        self.curriculum.validate()
 
 
 # ----------------------------------------------------------------------------------------------- kernels
@@ -350,12 +354,19 @@ def uniform(state: wp.uint32, lo: float, hi: float) -> float:
     return lo + (hi - lo) * wp.randf(state)
 
 
+@wp.func
+def curriculum_top(vx_range: wp.vec2, vx_max: wp.array[float]) -> float:
+    """The top of the sampled command range: the curriculum's bound, kept inside ``vx_range``."""
+    return wp.max(vx_range[0], wp.min(vx_range[1], vx_max[0]))
+
+
 @wp.kernel
 def sample_reset_kernel(
     done: wp.array[wp.bool],
     seed: int,
     counter: wp.array[wp.int32],
     vx_range: wp.vec2,
+    vx_max: wp.array[float],
     z_range: wp.vec2,
     init_z: wp.vec2,
     init_vz: wp.vec2,
@@ -380,7 +391,7 @@ def sample_reset_kernel(
     if not done[env]:
         return
     state = wp.rand_init(seed, env + done.shape[0] * counter[0])
-    vx_cmd = uniform(state, vx_range[0], vx_range[1])
+    vx_cmd = uniform(state, vx_range[0], curriculum_top(vx_range, vx_max))
     v_x_cmd[env] = vx_cmd
     z_tgt[env] = uniform(state, z_range[0], z_range[1])
     # Small random attitude: rotation about a random horizontal axis by up to `tilt`.
@@ -420,6 +431,7 @@ def resample_commands_kernel(
     episode_length: wp.array[wp.int32],
     every_steps: int,
     vx_range: wp.vec2,
+    vx_max: wp.array[float],
     z_range: wp.vec2,
     v_x_cmd: wp.array[float],
     z_tgt: wp.array[float],
@@ -427,7 +439,7 @@ def resample_commands_kernel(
     env = wp.tid()
     if every_steps > 0 and episode_length[env] > 0 and episode_length[env] % every_steps == 0:
         state = wp.rand_init(seed + 7919, env + episode_length.shape[0] * counter[0])
-        v_x_cmd[env] = uniform(state, vx_range[0], vx_range[1])
+        v_x_cmd[env] = uniform(state, vx_range[0], curriculum_top(vx_range, vx_max))
         z_tgt[env] = uniform(state, z_range[0], z_range[1])
 
 
@@ -525,6 +537,11 @@ class HopEnv:
         self.reset_q = zeros((n, 8))
         self.reset_qd = zeros((n, 7))
         self.counter = zeros(1, wp.int32)
+        self.vx_cmd_max = zeros(1)  # the curriculum's bound on the sampled v_x_cmd (CurriculumTracker sets it)
+        resample_steps = int(round(cfg.command_resample_s / self.control_dt)) if cfg.command_resample_s > 0 else 0
+        self.curriculum = CurriculumTracker(
+            cfg.curriculum, cfg.vx_cmd_range, self.control_dt, resample_steps, wp.to_torch(self.vx_cmd_max)
+        )
         self.obs = zeros((n, OBS_DIM))
         self.critic_extra = zeros((n, CRITIC_EXTRA_DIM))
         self.mass_scale = wp.ones(n, dtype=float, device=dev)
@@ -553,6 +570,10 @@ class HopEnv:
         self._bad_actions_t = t(self.bad_actions)
         self._nonfinite_actions_t = t(self.nonfinite_actions)
         self._nonfinite_t = t(self.nonfinite)
+        self._terminated_t = t(self.terminated)
+        self._v_x_cmd_t = t(self.v_x_cmd)
+        self._lin_vel_t = t(self.sim.lin_vel_w)
+        self._contact_t = t(self.sim.contact)
         self._step_graph = CapturedStep(self._step_device, dev, enabled=cfg.use_graph)
         wp.synchronize_device(dev)
 
@@ -623,6 +644,7 @@ class HopEnv:
                 cfg.seed,
                 self.counter,
                 wp.vec2(*cfg.vx_cmd_range),
+                self.vx_cmd_max,
                 wp.vec2(*cfg.z_tgt_range),
                 wp.vec2(*cfg.init_z_range),
                 wp.vec2(*cfg.init_vz_range),
@@ -757,6 +779,7 @@ class HopEnv:
                     self.episode_length,
                     int(round(cfg.command_resample_s / self.control_dt)),
                     wp.vec2(*cfg.vx_cmd_range),
+                    self.vx_cmd_max,
                     wp.vec2(*cfg.z_tgt_range),
                 ],
                 [self.v_x_cmd, self.z_tgt],
@@ -786,6 +809,10 @@ class HopEnv:
         self._step_graph()
         if self._torch_stream is not None:
             self._torch_stream.wait_stream(self._warp_stream)
+        self.curriculum.update(
+            self._lin_vel_t[:, 0], self._v_x_cmd_t, self._contact_t, self._terminated_t, self._done_t,
+            self._episode_length_t,
+        )
         obs = self.get_observations()
         rewards = self._reward_t.clone()
         dones = self._done_t.clone().to(torch.long)
@@ -806,6 +833,9 @@ class HopEnv:
         log["Health/clipped_actions"] = (self._bad_actions_t.sum() - nonfinite).float() / entries
         log["Health/nonfinite_actions"] = nonfinite.float() / entries
         log["Health/nonfinite_resets"] = self._nonfinite_t.sum().float()
+        log["Curriculum/vx_cmd_max"] = self.curriculum.bound[0].clone()
+        for name, value in self.curriculum.judged.items():  # what its last decision saw
+            log[f"Curriculum/top_band_{name}"] = torch.tensor(value)
         return log
 
     def close(self) -> None:

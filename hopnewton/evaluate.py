@@ -529,6 +529,7 @@ def build_env_config(
             episode_length_s=args.duration_s + 100 * dt,  # no timeouts inside the rollout
             init_vx_fraction=(0.0, 0.0),  # start without forward speed: the tracking transient is part of the test
             randomization=replace(env_cfg.randomization, enabled=args.randomize),
+            curriculum=replace(env_cfg.curriculum, enabled=False),  # the rollout pins every command itself
         )
     except ValueError as exc:
         raise EvalError(str(exc)) from None

@@ -41,7 +41,7 @@ class ProgressLogger(Logger):
     def log(self, it, start_it, total_it, collect_time, learn_time, *args, **kw):
         import statistics
 
-        power, vx_err, apex, contact, fell = (
+        power, vx_err, apex, contact, fell, vx_max = (
             self._extra(k)
             for k in (
                 "Metrics/power_w",
@@ -49,22 +49,23 @@ class ProgressLogger(Logger):
                 "Metrics/apex_error",
                 "Metrics/contact_fraction",
                 "Metrics/fell",
+                "Curriculum/vx_cmd_max",
             )
         )
         rew = self.rewbuffer
         mean_reward = statistics.mean(rew) if len(rew) else None
         with contextlib.redirect_stdout(io.StringIO()):
             super().log(it, start_it, total_it, collect_time, learn_time, *args, **kw)
-        self.progress(it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell)
+        self.progress(it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell, vx_max)
 
-    def progress(self, it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell):
+    def progress(self, it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell, vx_max=None):
         """One history row and one printed line; raises TimeUp after the iteration that crosses the limit."""
         self.done += 1
         elapsed = time.time() - self.t0
         eta = elapsed / self.done * (self.total - self.done)
         row = {"iteration": it + 1, "wall_s": round(elapsed, 3), "env_steps": self.done * self.samples}
         row.update(mean_reward=mean_reward, power_w=power, vx_error=vx_err, apex_error=apex)
-        row.update(contact_fraction=contact, fell=fell)
+        row.update(contact_fraction=contact, fell=fell, vx_cmd_max=vx_max)
         self.history.append(row)
 
         def fmt(v, f):
@@ -75,7 +76,8 @@ class ProgressLogger(Logger):
                 f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} "
                 f"steps/s (learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
                 f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | vx err {fmt(vx_err, '.2f')} m/s | "
-                f"apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | ETA {eta / 60:.1f} min",
+                f"apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | v_x,cmd <= {fmt(vx_max, '.2f')} | "
+                f"ETA {eta / 60:.1f} min",
                 flush=True,
             )
         if self.time_limit_s is not None and self._time_up(elapsed > self.time_limit_s and self.done < self.total):
@@ -109,7 +111,17 @@ class ProgressLogger(Logger):
 
 class HopRunner(OnPolicyRunner):
     """rsl-rl's OnPolicyRunner with a ProgressLogger (``progress``: its keyword arguments; None keeps rsl-rl's
-    own Logger, e.g. for a runner that only loads a checkpoint)."""
+    own Logger, e.g. for a runner that only loads a checkpoint). Its checkpoints also carry the env's command
+    curriculum level (rsl-rl's ``infos``), which a full ``load`` (a resume) restores."""
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        super().save(path, {**(infos or {}), "curriculum": self.env.curriculum.state_dict()})
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location=None) -> dict:
+        infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location)
+        if load_cfg is None and isinstance(infos, dict) and "curriculum" in infos:  # not a weights-only start
+            self.env.curriculum.load_state_dict(infos["curriculum"])
+        return infos
 
     def __init__(self, env, train_cfg: dict, log_dir: str | None, device: str, progress: dict | None = None):
         super().__init__(env, train_cfg, log_dir, device)

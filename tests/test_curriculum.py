@@ -1,0 +1,129 @@
+"""The forward-speed command curriculum: its promotion rule, the kernels' use of its bound, and its checkpointing."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from hopnewton.curriculum import CommandCurriculum, CurriculumTracker
+from hopnewton.env import EnvConfig, HopEnv
+
+N = 256
+DT = 0.01
+
+
+def _tracker(**kw):
+    cfg = CommandCurriculum(**{"min_samples": 1000, "check_every_steps": 4, **kw})
+    return CurriculumTracker(cfg, (0.0, 2.0), DT, resample_steps=500, bound=torch.zeros(1))
+
+
+def _feed(tracker, steps, vx_error=0.05, contact=0.2, falls_per_step=0, cmd=None):
+    """Steps with every env commanded at the current bound and settled (episode_length 200)."""
+    gen = torch.Generator().manual_seed(0)
+    for k in range(steps):
+        v_cmd = torch.full((N,), tracker.vx_cmd_max if cmd is None else cmd)
+        contact_t = (torch.rand(N, generator=gen) < contact).to(torch.int32)
+        terminated = torch.zeros(N, dtype=torch.int32)
+        terminated[:falls_per_step] = 1
+        done = terminated.bool()
+        tracker.update(v_cmd + vx_error, v_cmd, contact_t, terminated, done, torch.full((N,), 200, dtype=torch.int32))
+
+
+def test_promotes_a_hopping_policy_that_tracks_its_top_band():
+    t = _tracker()
+    assert t.vx_cmd_max == pytest.approx(0.25)
+    _feed(t, 4)  # 4 x 256 settled samples: one decision
+    assert t.vx_cmd_max == pytest.approx(0.5) and t.promotions == 1
+    _feed(t, 100)
+    assert t.vx_cmd_max == pytest.approx(2.0)  # clamped at the range's top
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"vx_error": 0.15},  # 0.15 m/s slow: what a policy still at the previous bound gives
+        {"vx_error": -0.15},  # 0.15 m/s fast
+        {"contact": 0.0},  # flies to the command
+        {"falls_per_step": 1},  # 1 of 256 envs falls every 10 ms: 0.39 falls per env-second
+    ],
+)
+def test_holds_a_policy_that_misses_a_criterion(kw):
+    t = _tracker()
+    _feed(t, 40, **kw)
+    assert t.vx_cmd_max == pytest.approx(0.25) and t.promotions == 0
+
+
+def test_judges_only_the_settled_top_band():
+    t = _tracker()
+    _feed(t, 40, vx_error=0.0, cmd=0.05)  # perfect, but below the top half of the last step
+    assert t.vx_cmd_max == pytest.approx(0.25)
+    t2 = _tracker()
+    cmd = torch.full((N,), 0.25)
+    for _ in range(40):  # at the bound but right after a command change (phase 10 steps < settle 100)
+        t2.update(cmd, cmd, torch.ones(N), torch.zeros(N), torch.zeros(N, dtype=torch.bool), torch.full((N,), 510))
+    assert t2.vx_cmd_max == pytest.approx(0.25)
+
+
+def test_state_round_trip_and_disabled():
+    t = _tracker()
+    _feed(t, 8)
+    t2 = _tracker()
+    t2.load_state_dict(t.state_dict())
+    assert t2.vx_cmd_max == t.vx_cmd_max == pytest.approx(0.75)
+    off = CurriculumTracker(CommandCurriculum(enabled=False), (0.0, 2.0), DT, 500, torch.zeros(1))
+    assert off.vx_cmd_max == 2.0
+    _feed(off, 8, vx_error=0.0)
+    assert off.vx_cmd_max == 2.0
+
+
+@pytest.mark.parametrize("bad", [{"step_vx": 0.0}, {"min_samples": 2.5}, {"max_vx_error": float("nan")}])
+def test_bad_curriculum_config(bad):
+    with pytest.raises(ValueError, match="curriculum"):
+        EnvConfig(curriculum=CommandCurriculum(**bad))
+
+
+def _commands_after_resets(env, steps=3):
+    seen = []
+    for _ in range(steps):
+        env.episode_length_buf = torch.full((env.num_envs,), env.max_episode_length - 1, dtype=torch.int32)
+        env.step(torch.zeros(env.num_envs, 4))  # every env times out and samples a new command
+        seen.append(env.v_x_cmd.numpy().copy())
+    return np.concatenate(seen)
+
+
+def test_env_samples_commands_under_the_bound_and_sees_its_changes():
+    cfg = EnvConfig(num_envs=64, seed=5, command_resample_s=0.0)
+    env = HopEnv(cfg)  # the step is a captured graph: the bound must reach it through the device array
+    assert env.curriculum.vx_cmd_max == pytest.approx(0.25)
+    cmds = _commands_after_resets(env)
+    assert cmds.max() <= 0.25 + 1e-6 and cmds.min() >= 0.0 and cmds.max() > 0.15
+    env.curriculum.bound.fill_(1.5)
+    cmds = _commands_after_resets(env)
+    assert cmds.max() <= 1.5 + 1e-6 and cmds.max() > 1.0
+    off = HopEnv(dataclasses.replace(cfg, curriculum=CommandCurriculum(enabled=False)))
+    assert _commands_after_resets(off).max() > 1.5
+
+
+def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
+    from hopnewton.train import main
+
+    root = tmp_path / "logs"
+    args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "1", "--device", "cpu", "--no-final-eval"]
+    args += ["--log-root", str(root), "--from-scratch"]
+    assert main(args) == 0
+    (run,) = root.glob("hop_forward/*")
+    ckpt = torch.load(run / "model_0.pt", map_location="cpu", weights_only=False)
+    assert ckpt["infos"]["curriculum"]["vx_cmd_max"] == pytest.approx(0.25)
+    ckpt["infos"]["curriculum"]["vx_cmd_max"] = 1.25
+    torch.save(ckpt, tmp_path / "level.pt")
+
+    from hopnewton.runner import HopRunner
+
+    env_cfg, ppo_cfg = __import__("tasks").load("hop_forward")
+    env_cfg.num_envs = 8
+    runner = HopRunner(HopEnv(env_cfg), ppo_cfg, None, "cpu")
+    runner.load(str(tmp_path / "level.pt"), load_cfg={"actor": True, "critic": True})
+    assert runner.env.curriculum.vx_cmd_max == pytest.approx(0.25)  # a weights-only start begins at the start
+    runner.load(str(tmp_path / "level.pt"))
+    assert runner.env.curriculum.vx_cmd_max == pytest.approx(1.25)
