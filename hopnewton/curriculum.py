@@ -2,12 +2,16 @@
 
 legged_gym widens its command ranges when the tracking reward of finished episodes is high. Here the upper bound
 ``vx_cmd_max`` of the sampled command starts at ``start_vx`` and rises by ``step_vx`` when, over the settled steps
-of the envs commanded in the top band ``[vx_cmd_max - step_vx / 2, vx_cmd_max]``, the policy tracks (the mean of
-v_x - v_x_cmd within ``max_vx_bias``, as evaluation judges the mean speed, and the mean of |v_x - v_x_cmd|, which
-also holds the speed's swing within each hop, at most ``max_vx_error``), hops (foot on the ground in at least ``min_contact_fraction`` of them: a policy that flies
-to the commanded speed is not promoted) and does not fall (failure terminations per env-second over all envs at most
-``max_falls_per_s``). Without it, hop_forward learned to hop only at low commands and flew at the high ones
-(docs/TRAINING.md): flying reaches a high command sooner than a hop that has not learned to travel.
+of the envs commanded in the top band ``[vx_cmd_max - step_vx / 2, vx_cmd_max]``, the policy
+
+- tracks: the mean of v_x - v_x_cmd within ``max_vx_bias`` (as evaluation judges the mean speed), and the mean of
+  |v_x - v_x_cmd|, which also holds the speed's swing within each hop, at most ``max_vx_error``;
+- hops: the foot on the ground in at least ``min_contact_fraction`` of those steps (a policy that flies to the
+  commanded speed is not promoted);
+- stays up: failure terminations per env-second, over all envs, at most ``max_falls_per_s``.
+
+Without it, hop_forward learned to hop only at low commands and flew at the high ones (docs/TRAINING.md): flying
+reaches a high command sooner than a hop that has not yet learned to travel.
 
 The bound lives in a one-element device array that the reset and resample kernels read (so the captured step graph
 sees every change); the tracker accumulates its statistics on the device and decides every ``check_every_steps``

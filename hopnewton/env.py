@@ -810,7 +810,11 @@ class HopEnv:
         if self._torch_stream is not None:
             self._torch_stream.wait_stream(self._warp_stream)
         self.curriculum.update(
-            self._lin_vel_t[:, 0], self._v_x_cmd_t, self._contact_t, self._terminated_t, self._done_t,
+            self._lin_vel_t[:, 0],
+            self._v_x_cmd_t,
+            self._contact_t,
+            self._terminated_t,
+            self._done_t,
             self._episode_length_t,
         )
         obs = self.get_observations()

@@ -21,7 +21,7 @@ def _tracker(**kw):
 def _feed(tracker, steps, vx_error=0.05, contact=0.2, falls_per_step=0, cmd=None):
     """Steps with every env commanded at the current bound and settled (episode_length 200)."""
     gen = torch.Generator().manual_seed(0)
-    for k in range(steps):
+    for _ in range(steps):
         v_cmd = torch.full((N,), tracker.vx_cmd_max if cmd is None else cmd)
         contact_t = (torch.rand(N, generator=gen) < contact).to(torch.int32)
         terminated = torch.zeros(N, dtype=torch.int32)
