@@ -49,8 +49,10 @@ class CommandCurriculum:
     min_contact_fraction: float = 0.08
     """... and its foot is on the ground in at least this fraction of its steps (hop_in_place: 0.14; the flying
     hop_forward policy of the committed run without a curriculum: 0.05)."""
-    max_falls_per_s: float = 0.01
-    """... and all envs together end in a failure at most this often per env-second (0.1 per 10 s episode)."""
+    max_falls_per_s: float = 0.05
+    """... and all envs together end in a failure at most this often per env-second (one per 20 s; a policy that has
+    not learned to stay up falls within 1-3 s, 0.3-1 per env-second; the committed hop_in_place policy falls about
+    0.006 times per env-second in training, under the contact and mass randomization)."""
 
     def validate(self) -> None:
         for f in fields(self):
