@@ -28,8 +28,11 @@ from dataclasses import dataclass, fields
 class CommandCurriculum:
     """When and how far to widen the forward-speed command range (``EnvConfig.curriculum``)."""
 
-    enabled: bool = True
-    """False: commands span the whole ``vx_cmd_range`` from the start (the paper's setting)."""
+    enabled: bool = False
+    """Off by default: the committed models were trained without it, and on one H100 it did not yet make a
+    hop_forward that tracks the whole range within the recipe's budget (docs/TRAINING.md, "The command
+    curriculum"). ``env.curriculum.enabled=True`` turns it on. Off, commands span the whole ``vx_cmd_range`` from
+    the start (the paper's setting), exactly as before the curriculum existed."""
     start_vx: float = 0.25
     """Initial upper bound of v_x_cmd [m/s] (clamped into ``vx_cmd_range``)."""
     step_vx: float = 0.25

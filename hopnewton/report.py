@@ -28,6 +28,7 @@ CURVES = (
     ("vx_error", "|v_x - v_x,cmd| [m/s]"),
     ("apex_error", "apex error [m]"),
     ("fell", "episodes ending in a fall"),
+    ("vx_cmd_max", "curriculum: top of v_x,cmd [m/s]"),
 )
 
 
@@ -174,7 +175,7 @@ def fig_wallclock(runs: dict[str, Run], path: Path) -> None:
             continue
         t = [r["wall_s"] / 60 for r in rows]
         for ax, (key, _) in zip(axes, CURVES, strict=True):
-            ax.plot(t, [r[key] for r in rows], lw=1.2, label=task)
+            ax.plot(t, [float("nan") if r.get(key) is None else r[key] for r in rows], lw=1.2, label=task)
     for ax, (_, title) in zip(axes, CURVES, strict=True):
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("training wall-clock [min]")

@@ -14,7 +14,7 @@ DT = 0.01
 
 
 def _tracker(**kw):
-    cfg = CommandCurriculum(**{"min_samples": 1000, "check_every_steps": 4, **kw})
+    cfg = CommandCurriculum(**{"enabled": True, "min_samples": 1000, "check_every_steps": 4, **kw})
     return CurriculumTracker(cfg, (0.0, 2.0), DT, resample_steps=500, bound=torch.zeros(1))
 
 
@@ -71,7 +71,7 @@ def test_state_round_trip_and_disabled():
     t2 = _tracker()
     t2.load_state_dict(t.state_dict())
     assert t2.vx_cmd_max == t.vx_cmd_max == pytest.approx(0.75)
-    off = CurriculumTracker(CommandCurriculum(enabled=False), (0.0, 2.0), DT, 500, torch.zeros(1))
+    off = CurriculumTracker(CommandCurriculum(), (0.0, 2.0), DT, 500, torch.zeros(1))  # the default: off
     assert off.vx_cmd_max == 2.0
     _feed(off, 8, vx_error=0.0)
     assert off.vx_cmd_max == 2.0
@@ -93,7 +93,7 @@ def _commands_after_resets(env, steps=3):
 
 
 def test_env_samples_commands_under_the_bound_and_sees_its_changes():
-    cfg = EnvConfig(num_envs=64, seed=5, command_resample_s=0.0)
+    cfg = EnvConfig(num_envs=64, seed=5, command_resample_s=0.0, curriculum=CommandCurriculum(enabled=True))
     env = HopEnv(cfg)  # the step is a captured graph: the bound must reach it through the device array
     assert env.curriculum.vx_cmd_max == pytest.approx(0.25)
     cmds = _commands_after_resets(env)
@@ -110,7 +110,7 @@ def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
 
     root = tmp_path / "logs"
     args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "1", "--device", "cpu", "--no-final-eval"]
-    args += ["--log-root", str(root), "--from-scratch"]
+    args += ["--log-root", str(root), "--from-scratch", "env.curriculum.enabled=True"]
     assert main(args) == 0
     (run,) = root.glob("hop_forward/*")
     ckpt = torch.load(run / "model_0.pt", map_location="cpu", weights_only=False)
@@ -122,6 +122,7 @@ def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
 
     env_cfg, ppo_cfg = __import__("tasks").load("hop_forward")
     env_cfg.num_envs = 8
+    env_cfg.curriculum.enabled = True
     runner = HopRunner(HopEnv(env_cfg), ppo_cfg, None, "cpu")
     runner.load(str(tmp_path / "level.pt"), load_cfg={"actor": True, "critic": True})
     assert runner.env.curriculum.vx_cmd_max == pytest.approx(0.25)  # a weights-only start begins at the start

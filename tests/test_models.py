@@ -8,6 +8,7 @@ import pytest
 import tasks
 from hopnewton import REPO_ROOT
 from hopnewton.config import to_jsonable
+from hopnewton.curriculum import CommandCurriculum
 from hopnewton.train import build_configs, parse_args
 
 MODELS = REPO_ROOT / "models"
@@ -20,12 +21,22 @@ def _model_dir(task: str) -> Path:
     return d
 
 
+# EnvConfig fields added after the committed models were trained, each with the value that trains exactly as the
+# code did before the field existed. A saved config without the field was trained with that value, so it is
+# compared with it: once a default differs from it, the committed models no longer match and must be retrained.
+ADDED_ENV_FIELDS = {"curriculum": to_jsonable(CommandCurriculum(enabled=False))}
+
+
 def _without_asset_path(env: dict) -> dict:
     """The asset is recorded relative to the project (older runs: an absolute path of the checkout that trained);
     compare its file name."""
     env = json.loads(json.dumps(env))
     env["sim"]["asset"] = Path(env["sim"]["asset"]).name
     return env
+
+
+def _with_added_fields(env: dict) -> dict:
+    return {**ADDED_ENV_FIELDS, **env}
 
 
 @pytest.mark.parametrize("task", tasks.TASKS)
@@ -37,7 +48,7 @@ def test_committed_model_config_equals_task_defaults(task):
     env_cfg, ppo_cfg = build_configs(parse_args(["--task", task, "--device", record["device"]]))
     assert saved["task"] == task and saved["resume"] is None and saved.get("init_from") is None
     assert saved["max_iterations"] == tasks.budget(task).max_iterations
-    assert _without_asset_path(saved["env"]) == _without_asset_path(to_jsonable(env_cfg))
+    assert _without_asset_path(_with_added_fields(saved["env"])) == _without_asset_path(to_jsonable(env_cfg))
     assert saved["ppo"] == to_jsonable(ppo_cfg)
     assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]
     # nothing that changes what is trained: no override, resume, budget, size, seed or preset
