@@ -152,6 +152,12 @@ class EvalArgs:
     progress: bool = True
     overwrite: bool = False
     """Write into a non-empty ``out`` (replacing files of the same name); without it such a folder is refused."""
+    record: Path | None = None
+    """Also write a video (.mp4 or .gif) of env ``record_env`` of the rollout (hopnewton/render.py)."""
+    record_fps: float = 30.0
+    record_env: int = 0
+    record_size: tuple[int, int] = (640, 360)
+    """Video width and height [pixels]."""
 
 
 def parse_args(argv: list[str] | None = None) -> EvalArgs:
@@ -194,6 +200,9 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
     p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
     p.add_argument("--no-figures", action="store_true", help="write metrics.json and trajectory.npz only")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--record", type=Path, default=None, help="also write a video (.mp4 or .gif) of one env")
+    p.add_argument("--record-fps", type=float, default=30.0, help="video frame rate (default 30, real time)")
+    p.add_argument("--record-env", type=int, default=0, help="which env the video shows (default 0)")
     a = p.parse_args(argv)
     if a.checkpoint is None and a.policy is None and not a.compare:
         p.error("one of --checkpoint, --policy or --compare is required")
@@ -233,6 +242,9 @@ def parse_args(argv: list[str] | None = None) -> EvalArgs:
         figures=not a.no_figures,
         progress=not a.no_progress,
         overwrite=a.overwrite,
+        record=a.record,
+        record_fps=a.record_fps,
+        record_env=a.record_env,
     )
 
 
@@ -280,6 +292,21 @@ def check_args(args: EvalArgs) -> None:
             raise EvalError(f"--step needs two finite speeds V0 V1, got {' '.join(f'{v:g}' for v in args.step)}")
         if not (math.isfinite(args.step_time_s) and 0.0 < args.step_time_s < args.duration_s):
             raise EvalError(f"--step-time must be in (0, --duration {args.duration_s:g}), got {args.step_time_s:g}")
+    if args.record is not None:
+        from hopnewton.outputs import OutputError
+        from hopnewton.render import RenderError, check_video_path
+        from hopnewton.sim import SimConfig
+
+        if args.compare:
+            raise EvalError("--record does not apply to --compare")
+        if not (math.isfinite(args.record_fps) and 0 < args.record_fps <= 1.0 / SimConfig().control_dt_s):
+            raise EvalError(f"--record-fps must be in (0, {1.0 / SimConfig().control_dt_s:g}], the control rate")
+        if not 0 <= args.record_env < planned_num_envs(args):
+            raise EvalError(f"--record-env must be in [0, {planned_num_envs(args)}), got {args.record_env}")
+        try:
+            check_video_path(args.record, args.overwrite)
+        except (RenderError, OutputError) as exc:
+            raise EvalError(str(exc)) from None
     check_size(planned_num_envs(args), 0, args.device, label=size_label(args))  # the env alone, before any array
 
 
@@ -399,6 +426,8 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
             raise EvalError(f"no model_*.pt or exported/policy.pt in {spec}")
     if not path.is_file():
         raise EvalError(f"checkpoint not found: {path}")
+    if path.suffix.lower() == ".onnx":
+        return _onnx_source(path, task)
 
     try:  # an exported TorchScript policy
         extra = {"metadata.json": ""}
@@ -448,6 +477,30 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
     return PolicySource("checkpoint", label, task, path, vx_range, z_range, run_cfg)
 
 
+def _onnx_source(path: Path, task: str | None) -> PolicySource:
+    """An exported ONNX policy (``exported/policy.onnx``); its task and ranges come from the metadata.json beside it."""
+    from hopnewton.observations import OBS_DIM
+
+    try:
+        import onnx
+
+        model = onnx.load(str(path))
+    except Exception as exc:
+        raise EvalError(f"{path} is not a readable ONNX model: {first_line(exc)}") from None
+    dims = model.graph.input[0].type.tensor_type.shape.dim if model.graph.input else []
+    if len(dims) != 2 or dims[1].dim_value != OBS_DIM:
+        raise EvalError(f"{path} does not take (N, {OBS_DIM}) observations")
+    meta_path = path.parent / "metadata.json"
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    run_cfg = _run_config(path.parent.parent)
+    task = _check_task(meta.get("task") or (run_cfg or {}).get("task"), task, path)
+    vx_range, z_range = _task_ranges(task)
+    if "vx_cmd_range" in meta:
+        vx_range, z_range = tuple(meta["vx_cmd_range"]), tuple(meta["z_tgt_range"])
+    label = f"{task}:{_run_name(path.parent.parent)}/onnx" if run_cfg else f"{task}:{path.stem}"
+    return PolicySource("onnx", label, task, path, vx_range, z_range, run_cfg)
+
+
 @dataclass
 class Policy:
     """``act(obs (N, 18)) -> throttle (N, 4)``; ``reset(done (N,) bool)`` after envs restarted."""
@@ -470,6 +523,21 @@ def make_policy(source: PolicySource, env) -> Policy:
     if source.kind == "hover":
         ctl = HoverController.for_env(env)
         return Policy(source, ctl, ctl.reset)
+    if source.kind == "onnx":
+        try:
+            import onnxruntime
+        except ImportError:
+            raise EvalError(
+                f"{source.path}: running an ONNX policy needs onnxruntime (pip install onnxruntime)"
+            ) from None
+        session = onnxruntime.InferenceSession(str(source.path), providers=["CPUExecutionProvider"])
+        name = session.get_inputs()[0].name
+
+        def act_onnx(obs):
+            out = session.run(None, {name: obs.detach().cpu().numpy().astype(np.float32)})[0]
+            return torch.as_tensor(out, device=obs.device)
+
+        return Policy(source, act_onnx)
     if source.kind == "torchscript":
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
@@ -653,6 +721,40 @@ class ProgressBar:
         sys.stderr.flush()
 
 
+class PinnedCommands:
+    """Per-env commands (v_x_cmd, z_tgt) held fixed against the env's own sampling: written into the env's command
+    arrays by :meth:`pin` (call it after a reset or a change of ``vx`` / ``z``; the env resamples at a reset) and
+    into the command columns of the observation the policy sees (:meth:`policy_obs`)."""
+
+    def __init__(self, env, v_x_cmd, z_tgt):
+        import torch
+
+        from hopnewton.observations import OBS_LAYOUT
+
+        self.env = env
+        self.cols = {f.name: f.columns.start for f in OBS_LAYOUT}
+        n = env.num_envs
+        self.vx = np.broadcast_to(np.asarray(v_x_cmd, np.float32), (n,)).copy()
+        self.z = np.broadcast_to(np.asarray(z_tgt, np.float32), (n,)).copy()
+        self._vx_t = torch.zeros(n, device=env.device)
+        self._z_t = torch.zeros(n, device=env.device)
+        self.pin()
+
+    def pin(self) -> None:
+        import torch
+
+        self.env.v_x_cmd.assign(self.vx)
+        self.env.z_tgt.assign(self.z)
+        self._vx_t.copy_(torch.as_tensor(self.vx, device=self.env.device))
+        self._z_t.copy_(torch.as_tensor(self.z, device=self.env.device))
+
+    def policy_obs(self, obs):
+        obs = obs["policy"]
+        obs[:, self.cols["v_x_cmd"]] = self._vx_t
+        obs[:, self.cols["z_tgt"]] = self._z_t
+        return obs
+
+
 def rollout(
     env,
     policy: Policy,
@@ -669,13 +771,9 @@ def rollout(
     env's command arrays at the start, when the schedule changes and after every reset (the env would
     resample them from its ranges), and into the observation's command columns the policy sees.
     """
-    import torch
     import warp as wp
 
-    from hopnewton.observations import OBS_LAYOUT
-
-    cols = {f.name: f.columns.start for f in OBS_LAYOUT}
-    n, dev = env.num_envs, env.device
+    n = env.num_envs
     v_x_cmd = np.asarray(v_x_cmd, np.float32)
     if v_x_cmd.ndim == 2:
         if v_x_cmd.shape[0] != num_steps:
@@ -683,21 +781,8 @@ def rollout(
         schedule = np.broadcast_to(v_x_cmd, (num_steps, n)).copy()
     else:
         schedule = np.broadcast_to(v_x_cmd, (max(num_steps, 1), n)).copy()
-    vx = schedule[0].copy()
-    zt = np.broadcast_to(np.asarray(z_tgt, np.float32), (n,)).copy()
-    vx_t = torch.as_tensor(vx, device=dev)
-    zt_t = torch.as_tensor(zt, device=dev)
-
-    def pin_commands():
-        env.v_x_cmd.assign(vx)
-        env.z_tgt.assign(zt)
-        vx_t.copy_(torch.as_tensor(vx, device=dev))
-
-    def policy_obs(obs):
-        obs = obs["policy"]
-        obs[:, cols["v_x_cmd"]] = vx_t
-        obs[:, cols["z_tgt"]] = zt_t
-        return obs
+    commands = PinnedCommands(env, schedule[0], z_tgt)
+    vx, zt = commands.vx, commands.z
 
     s = env.sim
     state_arrays = {
@@ -731,8 +816,7 @@ def rollout(
         if record_body_q:
             body_q.append(np.array(s.state.body_q.numpy()).reshape(n, 2, 7))
 
-    pin_commands()
-    obs = policy_obs(env.get_observations())
+    obs = commands.policy_obs(env.get_observations())
     record_state()
     for k in range(num_steps):
         throttle = policy.act(obs)
@@ -749,8 +833,8 @@ def rollout(
         if any_done:
             policy.reset(done)
         if changed or any_done:
-            pin_commands()
-        obs = policy_obs(obs_td)
+            commands.pin()
+        obs = commands.policy_obs(obs_td)
         if progress is not None:
             progress.update(k + 1)
     wp.synchronize_device(env.wp_device)
@@ -1374,6 +1458,7 @@ def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: 
     z_range = (float(plan.z_env.min()), float(plan.z_env.max()))
     env_cfg = build_env_config(source, args, len(plan.vx_env), plan.vx_range, z_range)
     num_steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
+    record_body_q = record_body_q or args.record is not None
     check_size(len(plan.vx_env), num_steps, args.device, record_body_q, size_label(args))
     t_start = time.time()
     env = make_env(env_cfg, args)
@@ -1392,6 +1477,18 @@ def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: 
         "rollout": round(t_done - t_roll, 2),
         "outputs": round(time.time() - t_done, 2),
     }
+    if args.record is not None:
+        from hopnewton.render import RenderError, render_video
+
+        t_video = time.time()
+        try:
+            frames = render_video(
+                traj, env_cfg.sim.asset, args.record, args.record_fps, args.record_env, args.record_size
+            )
+        except RenderError as exc:
+            raise EvalError(str(exc)) from None
+        metrics["video"] = {"path": str(args.record), "frames": frames, "fps": args.record_fps, "env": args.record_env}
+        metrics["timing_s"]["video"] = round(time.time() - t_video, 2)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     metrics["_trajectory"] = traj
     return metrics
@@ -1720,5 +1817,8 @@ def main(argv: list[str] | None = None) -> int:
             if mode_line:
                 print(f"[hopnewton] {mode_line}")
             print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
+            if "video" in metrics:
+                v = metrics["video"]
+                print(f"[hopnewton] wrote {v['path']}: env {v['env']}, {v['frames']} frames at {v['fps']:g} fps")
 
     return run_cli(body, (EvalError, AssetError, OutputError))
