@@ -621,7 +621,8 @@ def measure_mujoco_c(
 def _measure_train(env, ppo_cfg: dict, cfg: BenchConfig) -> dict:
     """Run rsl-rl's own learn loop for 1 + train_iterations iterations; collect/update times per iteration."""
     import torch
-    from rsl_rl.runners import OnPolicyRunner
+
+    from hopnewton.runner import TimingRunner
 
     dev = env.wp_device
     n = env.num_envs
@@ -634,29 +635,10 @@ def _measure_train(env, ppo_cfg: dict, cfg: BenchConfig) -> dict:
     with tempfile.TemporaryDirectory(prefix="hopnewton-bench-", ignore_cleanup_errors=True) as log_dir:
         # A real (TensorBoard) log dir, so the logger's per-step bookkeeping is timed as in training.
         with contextlib.redirect_stdout(io.StringIO()):  # the runner prints its models
-            runner = OnPolicyRunner(env, ppo_cfg, log_dir, device=cfg.device)
-        records: list[tuple[float, float]] = []
-        log, update, process = runner.logger.log, runner.alg.update, runner.logger.process_env_step
-
-        def synced_update(*a, **kw):
-            out = update(*a, **kw)
-            _sync(dev)
-            return out
-
-        def synced_process(*a, **kw):
-            process(*a, **kw)
-            _sync(dev)
-
-        def record(*, collect_time, learn_time, **kw):
-            records.append((collect_time, learn_time))
-            with contextlib.redirect_stdout(io.StringIO()):
-                log(collect_time=collect_time, learn_time=learn_time, **kw)
-
-        runner.alg.update = synced_update
-        runner.logger.process_env_step = synced_process
-        runner.logger.log = record
+            runner = TimingRunner(env, ppo_cfg, log_dir, device=cfg.device, sync=lambda: _sync(dev))
         with contextlib.redirect_stdout(io.StringIO()):  # and the git diff it stores
             runner.learn(num_learning_iterations=1 + cfg.train_iterations)
+        records = runner.logger.times
         mem1 = _mem_used(dev)
         runner = None
     timed = records[1:]

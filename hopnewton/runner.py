@@ -126,14 +126,48 @@ class HopRunner(OnPolicyRunner):
     def __init__(self, env, train_cfg: dict, log_dir: str | None, device: str, progress: dict | None = None):
         super().__init__(env, train_cfg, log_dir, device)
         if progress is not None:
-            self.logger = ProgressLogger(
-                log_dir=log_dir,
-                cfg=self.cfg,
-                env_cfg=self.env.cfg,
-                num_envs=self.env.num_envs,
-                is_distributed=self.is_distributed,
-                gpu_world_size=self.gpu_world_size,
-                gpu_global_rank=self.gpu_global_rank,
-                device=self.device,
-                **progress,
-            )
+            self.logger = self.make_logger(ProgressLogger, **progress)
+
+    def make_logger(self, cls: type[Logger], **kwargs) -> Logger:
+        """A logger of class ``cls`` (a subclass of rsl-rl's) built as rsl-rl builds its own, plus ``kwargs``."""
+        return cls(
+            log_dir=self.logger.log_dir,
+            cfg=self.cfg,
+            env_cfg=self.env.cfg,
+            num_envs=self.env.num_envs,
+            is_distributed=self.is_distributed,
+            gpu_world_size=self.gpu_world_size,
+            gpu_global_rank=self.gpu_global_rank,
+            device=self.device,
+            **kwargs,
+        )
+
+
+class TimingLogger(Logger):
+    """rsl-rl's Logger (its bookkeeping and TensorBoard writes unchanged, so they are timed as in training) that
+    prints nothing and keeps each iteration's (collection, update) seconds as rsl-rl's ``learn`` measured them.
+    ``sync`` (e.g. a device synchronize) runs after each step's bookkeeping, so that the collection time holds the
+    device work of the step; the update ends synchronized already (PPO reads its losses with ``.item()``)."""
+
+    def __init__(self, *args, sync=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.sync = sync
+        self.times: list[tuple[float, float]] = []
+
+    def process_env_step(self, *args, **kwargs) -> None:
+        super().process_env_step(*args, **kwargs)
+        if self.sync is not None:
+            self.sync()
+
+    def log(self, it, start_it, total_it, collect_time, learn_time, *args, **kwargs) -> None:
+        self.times.append((collect_time, learn_time))
+        with contextlib.redirect_stdout(io.StringIO()):
+            super().log(it, start_it, total_it, collect_time, learn_time, *args, **kwargs)
+
+
+class TimingRunner(HopRunner):
+    """The benchmark's runner: rsl-rl's own ``learn`` loop with a :class:`TimingLogger` (``logger.times``)."""
+
+    def __init__(self, env, train_cfg: dict, log_dir: str, device: str, sync=None):
+        super().__init__(env, train_cfg, log_dir, device)
+        self.logger = self.make_logger(TimingLogger, sync=sync)

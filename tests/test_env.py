@@ -120,3 +120,52 @@ def test_mass_scale_reaches_the_solver():
     z = env.sim.pos_w.numpy()[:, 2]
     assert abs(z[1] - 0.5) < 2e-3
     assert z[0] < 0.5 - 0.02  # 0.2 x 0.089 kg extra: ~1.8 m/s^2 down for 0.2 s
+
+
+def _drop(dampratios, v0: float = -1.0, z0: float = 0.35, steps: int = 150):
+    """Unpowered vertical drops, one env per contact damping ratio: (highest body COM, highest foot point after the
+    first touchdown) [m]."""
+    n = len(dampratios)
+    cfg = EnvConfig(num_envs=n, seed=0)
+    cfg.randomization.enabled = False
+    env = HopEnv(cfg)
+    env.set_physical_parameters(np.ones(n), np.asarray(dampratios, np.float32))
+    q = np.tile(np.array([0, 0, z0, 0, 0, 0, 1, 0], np.float32), (n, 1))
+    qd = np.tile(np.array([0, 0, v0, 0, 0, 0, 0], np.float32), (n, 1))
+    env.sim.reset(wp.array(np.ones(n, bool), dtype=wp.bool), wp.array(q, dtype=float), wp.array(qd, dtype=float))
+    env.sim.rotor_thrust_n.zero_()
+    touched = np.zeros(n, bool)
+    body, foot = np.zeros(n), np.zeros(n)
+    for _ in range(steps):
+        env.sim.step()
+        touched |= env.sim.contact.numpy() == 1
+        body = np.maximum(body, env.sim.pos_w.numpy()[:, 2])
+        foot = np.where(touched, np.maximum(foot, env.sim.foot_height.numpy()), foot)
+    assert touched.all()
+    return body, foot
+
+
+def test_contact_damping_reaches_the_solver():
+    """The damping ratio changes mujoco_warp's contact, not only the env's array: at 0.3 the foot rebounds 2.5x as
+    high as at 1.0 (0.50 against 0.20 m, measured)."""
+    _, foot = _drop([0.3, 1.0])
+    assert foot[0] > 2.0 * foot[1]
+
+
+def test_drop_gains_no_energy_at_the_evaluated_restitutions():
+    """From 0.35 m at -1 m/s (specific energy 0.401 m) the body never rises above its starting energy for the
+    damping ratios evaluation uses (restitution 0.3 and 0; docs/MODEL.md)."""
+    from hopnewton.evaluate import restitution_to_dampratio
+
+    body, _ = _drop([restitution_to_dampratio(0.3), 0.6, 1.0])
+    assert (body <= 0.35 + 1.0 / (2 * 9.81) + 1e-3).all()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known defect (docs/MODEL.md): at damping ratio 0.3, the floor of the training "
+    "randomization, the 2 ms soft contact at 1 ms steps adds energy (the body rises to 0.63 m)",
+)
+def test_drop_gains_no_energy_at_the_randomization_floor():
+    body, _ = _drop([EnvConfig().randomization.contact_dampratio[0]])
+    assert body[0] <= 0.35 + 1.0 / (2 * 9.81) + 1e-3
