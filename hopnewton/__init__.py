@@ -6,6 +6,9 @@ __version__ = "0.1.0"
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_ASSET = REPO_ROOT / "usd" / "hopper.usda"
+G = 9.81
+"""Gravity [m/s^2]: the magnitude usd/author_hopper.py writes into the asset's physics scene (tests/test_asset.py
+checks that Newton's model uses it); every analytic formula, reward and controller takes it from here."""
 
 
 def quiet_warp() -> None:

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hopnewton import G
+
 
 @dataclass(frozen=True)
 class StanceSolution:
@@ -25,7 +27,7 @@ class StanceSolution:
     liftoff_speed_m_s: float
 
 
-def spring_mass_stance(body_mass_kg: float, k_n_m: float, b_ns_m: float, v_td_m_s: float, g: float = 9.81):
+def spring_mass_stance(body_mass_kg: float, k_n_m: float, b_ns_m: float, v_td_m_s: float, g: float = G):
     """Stance duration, peak compression and body speed at liftoff of the damped spring-mass stance."""
     w = math.sqrt(k_n_m / body_mass_kg)
     zeta = b_ns_m / (2.0 * math.sqrt(k_n_m * body_mass_kg))

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from hopnewton import G
 from hopnewton.motor import MotorConfig
 from hopnewton.observations import OBS_LAYOUT
 
-G = 9.81
 _COL = {f.name: f.columns for f in OBS_LAYOUT}
 
 

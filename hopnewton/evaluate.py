@@ -35,14 +35,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hopnewton import REPO_ROOT
+from hopnewton import REPO_ROOT, G
 from hopnewton import evaluate_grid as grid
 from hopnewton.cli import ArgumentParser, first_line
 from hopnewton.config import run_env_config
 from hopnewton.evaluate_grid import GRID_HEIGHTS, GRID_SPEEDS
 from hopnewton.outputs import fresh_dir
 
-G = 9.81
 DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
 DEFAULT_Z = 0.4
 BUILTIN_POLICIES = ("zero", "hover")

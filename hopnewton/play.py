@@ -68,30 +68,16 @@ def parse_args(argv: list[str] | None = None) -> PlayArgs:
     p.add_argument("--viewer", choices=VIEWERS, default="gl", help="live viewer (default gl: a window)")
     p.add_argument("--vx", type=float, default=None, help="initial v_x,cmd [m/s] (default 1.5, clamped into range)")
     p.add_argument("--z", type=float, default=None, help="initial z_tgt [m] (default 0.4)")
-    p.add_argument("--duration", type=float, default=None, help="seconds (live: until closed; recorded: 10)")
+    p.add_argument(
+        "--duration", dest="duration_s", type=float, default=None, help="seconds (live: until closed; recorded: 10)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--record", type=Path, default=None, help="render offscreen into this .mp4 or .gif instead")
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30, real time)")
     p.add_argument("--width", type=int, default=None, help="pixels (default 1280 live, 640 recorded)")
     p.add_argument("--height", type=int, default=None, help="pixels (default 720 live, 360 recorded)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
-    a = p.parse_args(argv)
-    return PlayArgs(
-        checkpoint=a.checkpoint,
-        task=a.task,
-        num_envs=a.num_envs,
-        device=a.device,
-        viewer=a.viewer,
-        vx=a.vx,
-        z=a.z,
-        duration_s=a.duration,
-        seed=a.seed,
-        record=a.record,
-        fps=a.fps,
-        width=a.width,
-        height=a.height,
-        overwrite=a.overwrite,
-    )
+    return PlayArgs(**vars(p.parse_args(argv)))  # one flag per field, the same names (--duration: duration_s)
 
 
 def _eval_args(args: PlayArgs, out: Path, **extra) -> EvalArgs:

@@ -16,8 +16,9 @@ ACTION_MAPPING = "throttle = clip((a + 1) / 2, 0, 1); non-finite a -> 0"
 
 
 def actions_to_throttle(actions: torch.Tensor) -> torch.Tensor:
-    throttle = torch.clamp(0.5 * (actions + 1.0), 0.0, 1.0)
-    return torch.where(torch.isfinite(throttle), throttle, torch.zeros_like(throttle))
+    """The env's mapping: finiteness is judged before the clamp (the env's kernel sees +inf as non-finite -> 0)."""
+    raw = 0.5 * (actions + 1.0)
+    return torch.where(torch.isfinite(raw), torch.clamp(raw, 0.0, 1.0), torch.zeros_like(raw))
 
 
 class ThrottlePolicy(nn.Module):

@@ -17,6 +17,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import warp as wp
 
+from hopnewton import G
 from hopnewton.motor import NUM_ROTORS
 
 TERM_NAMES: tuple[str, ...] = (
@@ -148,7 +149,7 @@ def spring_energy_per_q2(cfg: RewardConfig, leg_stiffness_n_m: float, mass_kg: f
 def reward_weights(
     cfg: RewardConfig,
     f_max_n: float,
-    g: float = 9.81,
+    g: float = G,
     leg_stiffness_n_m: float = 75.0,
     mass_kg: float = 0.099,
 ) -> RewardWeights:
@@ -382,7 +383,7 @@ def reward_terms_np(
     leg_q: np.ndarray,
     cfg: RewardConfig,
     f_max_n: float,
-    g: float = 9.81,
+    g: float = G,
     leg_stiffness_n_m: float = 75.0,
     mass_kg: float = 0.099,
 ) -> tuple[np.ndarray, np.ndarray]:

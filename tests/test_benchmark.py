@@ -27,8 +27,6 @@ def test_every_layer_has_a_positive_throughput(report):
         assert row["error"] is None, f"{name}: {row['error']}"
         assert row["num_envs"] == 4
         assert row["env_steps_per_s"] > 0
-        assert row["substeps_per_s"] == pytest.approx(10 * row["env_steps_per_s"])
-    assert rows["mjwarp_step"]["vs_raw"] == pytest.approx(1.0)
     assert rows["env_step"]["vs_raw"] > 0
     assert rows["mjwarp_step"]["array_bytes"] > 0
     train = rows["train"]

@@ -456,7 +456,7 @@ def test_checkpoint_end_to_end(checkpoint, tmp_path):
     m = _metrics(out)
     assert m["policy"]["kind"] == "checkpoint" and m["command"] == {"vx": 1.0, "z": 0.4}
     assert m["settings"]["mass_scale"] == pytest.approx([1.1, 1.1])
-    assert m["settings"]["contact_dampratio"] == pytest.approx([ev.restitution_to_dampratio(0.3)] * 2, rel=1e-6)
+    # that the damping ratio reaches the solver's contacts: tests/test_env.py::test_contact_damping_reaches_the_solver
     assert m["settings"]["restitution_nominal"] == pytest.approx([0.3, 0.3], rel=1e-5)
     assert math.isfinite(m["mean_power_w"]["mean"])
 

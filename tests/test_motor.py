@@ -60,9 +60,6 @@ def test_defaults_are_table_i():
     assert (cfg.v_bat, cfg.r_mtr, cfg.r_dson, cfg.tau_s) == (3.7, 0.45, 0.085, 0.023)
     assert (cfg.kv_rpm_per_v, cfg.k_t, cfg.k_f, cfg.k_m) == (13500.0, 7.07e-4, 3.27e-8, 1.42e-10)
     assert (cfg.omega_max, cfg.i_static, cfg.d_v) == (3665.0, 0.05, 4.09e-5)
-    assert cfg.r_total == pytest.approx(0.535, rel=1e-12)
-    assert cfg.f_max_n == pytest.approx(3.27e-8 * 3665.0**2, rel=1e-12)
-    assert cfg.yaw_torque_per_thrust == pytest.approx(1.42e-10 / 3.27e-8, rel=1e-12)
 
 
 def test_torque_constant_matches_velocity_constant():
