@@ -282,6 +282,46 @@ def _time_steps(step: Callable[[], None], device, steps: int, repeats: int, warm
     return times
 
 
+CONTAINS: tuple[tuple[str, str], ...] = (
+    ("env_step", "env_graph"),
+    ("env_graph", "sim_step"),
+    ("sim_step", "solver_step"),
+    ("solver_step", "mjwarp_step"),
+)
+"""(outer, inner): every outer layer's step does all of the inner one's work and more, so it cannot be faster."""
+
+
+def _time_interleaved(
+    steps: dict[str, Callable[[], None]], device, n_steps: int, repeats: int, warmup: int
+) -> dict[str, list[float]]:
+    """Seconds for ``n_steps`` calls of each step, ``repeats`` rounds; in each round every layer runs once, in an
+    order rotated round by round, so all layers are timed over the same stretch of the rollout (the same states,
+    the same clock and thermal state) rather than one after another."""
+    names = list(steps)
+    for name in names:
+        for _ in range(warmup):
+            steps[name]()
+    _sync(device)
+    times: dict[str, list[float]] = {name: [] for name in names}
+    for r in range(repeats):
+        for name in names[r % len(names) :] + names[: r % len(names)]:
+            _sync(device)
+            t0 = time.perf_counter()
+            for _ in range(n_steps):
+                steps[name]()
+            _sync(device)
+            times[name].append(time.perf_counter() - t0)
+    return times
+
+
+def _spread(seconds: list[float]) -> float | None:
+    """(slowest - fastest) / median of the repeats' times: the noise a comparison of two rows must allow."""
+    if not seconds:
+        return None
+    med = statistics.median(seconds)
+    return (max(seconds) - min(seconds)) / med if med > 0 else None
+
+
 def _row(measurement: str, num_envs: int, **kw) -> dict:
     row = {
         "measurement": measurement,
@@ -309,6 +349,7 @@ def _timed_row(measurement: str, num_envs: int, substeps: int, steps: int, secon
         substeps_per_s=rate * substeps,
         ms_per_step=1e3 * num_envs / rate,
         seconds=seconds,
+        spread=_spread(seconds),
         steps=steps,
         **kw,
     )
@@ -726,16 +767,13 @@ def measure_num_envs(cfg: BenchConfig, num_envs: int, want_mujoco_c: bool) -> tu
         rows.append(row)
         _print_row(row)
 
-    def timed(measurement: str, step: Callable[[], None], **kw) -> Callable[[], dict]:
-        def fn() -> dict:
-            seconds = _time_steps(step, dev, cfg.steps, cfg.repeats, cfg.warmup)
-            return _timed_row(measurement, num_envs, substeps, cfg.steps, seconds, **kw)
-
-        return fn
-
     env_kw = {"mem_bytes": env_mem[0], "mem_method": env_mem[1], "array_bytes": env_arrays}
-    run("env_step", timed("env_step", lambda: env.step(actions), **env_kw))
-    run("env_graph", timed("env_graph", env._step_graph, **env_kw))
+    layers: dict[str, Callable[[], None]] = {}
+    kws: dict[str, dict] = {}
+    if "env_step" in wanted:
+        layers["env_step"], kws["env_step"] = (lambda: env.step(actions)), env_kw
+    if "env_graph" in wanted:
+        layers["env_graph"], kws["env_graph"] = env._step_graph, env_kw
     if any(m in wanted for m in GROUPS["physics"]):
         try:
             physics = _physics_steps(env, cfg.use_graph)
@@ -747,11 +785,28 @@ def measure_num_envs(cfg: BenchConfig, num_envs: int, want_mujoco_c: bool) -> tu
                     rows.append(_row(m, num_envs, error=_error_text(exc)))
                     _print_row(rows[-1])
         for m, step in physics.items():
-            if m == RAW:
-                sim.solver.mjw_data.overflow.zero_()  # mujoco_warp.step alone ORs the limit bits in
-            run(m, timed(m, _captured(step), array_bytes=physics_arrays[m]))
-            if m == RAW and rows and rows[-1]["measurement"] == RAW and not rows[-1]["error"]:
-                rows[-1].update(_iteration_limit_fractions(sim.solver))
+            if m in wanted:
+                layers[m], kws[m] = _captured(step), {"array_bytes": physics_arrays[m]}
+    if layers:
+        sim.solver.mjw_data.overflow.zero_()  # mujoco_warp.step alone ORs the limit bits in
+
+        def timed_layers() -> None:
+            seconds = _time_interleaved(layers, dev, cfg.steps, cfg.repeats, cfg.warmup)
+            for m in MEASUREMENTS:
+                if m in layers:
+                    row = _timed_row(m, num_envs, substeps, cfg.steps, seconds[m], interleaved=True, **kws[m])
+                    if m == RAW:
+                        row.update(_iteration_limit_fractions(sim.solver))
+                    rows.append(row)
+                    _print_row(row)
+
+        try:
+            timed_layers()
+        except Exception as exc:  # noqa: BLE001
+            traceback.print_exc()
+            for m in layers:
+                rows.append(_row(m, num_envs, error=_error_text(exc)))
+                _print_row(rows[-1])
     run("train", lambda: _measure_train(env, ppo_cfg, cfg))
     with contextlib.suppress(Exception):
         info["nonfinite_resets"] = int(env._nonfinite_t.sum().item())
@@ -883,6 +938,27 @@ def add_ratios(results: dict) -> None:
             r[key.replace("bytes", "per_env_bytes")] = value / r["num_envs"] if value is not None else None
 
 
+def containment(results: dict) -> list[dict]:
+    """For every N and every (outer, inner) of CONTAINS with both rows timed interleaved: the outer / inner
+    throughput ratio of each repeat (the two layers ran back to back in it), their median, the noise allowed
+    (3 median absolute deviations of those ratios + 2 %) and whether the outer layer is faster beyond it."""
+    by = {(r["num_envs"], r["measurement"]): r for r in results["rows"] if r.get("env_steps_per_s")}
+    checks = []
+    for n in sorted({n for n, _ in by}):
+        for outer, inner in CONTAINS:
+            o, i = by.get((n, outer)), by.get((n, inner))
+            if not (o and i and o.get("interleaved") and i.get("interleaved")):
+                continue
+            ratios = [t_inner / t_outer for t_outer, t_inner in zip(o["seconds"], i["seconds"], strict=True)]
+            ratio = statistics.median(ratios)
+            noise = 3.0 * statistics.median([abs(x - ratio) for x in ratios]) + 0.02
+            checks.append(
+                {"num_envs": n, "outer": outer, "inner": inner, "ratio": ratio, "ratios": ratios, "noise": noise,
+                 "violated": ratio > 1.0 + noise}
+            )  # fmt: skip
+    return checks
+
+
 def _fmt(value, spec: str = ".3g", none: str = "-") -> str:
     return none if value is None else format(value, spec)
 
@@ -926,16 +1002,18 @@ def write_markdown(results: dict, path: Path) -> None:
         "",
         "## Throughput",
         "",
-        "| N | measurement | env-steps/s | substeps/s | ms/step | vs raw | x MuJoCo C 1 core | "
+        "| N | measurement | env-steps/s | spread | substeps/s | ms/step | vs raw | x MuJoCo C 1 core | "
         "x MuJoCo C all cores | mem/env | arrays/env |",
-        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results["rows"]:
         if r["error"]:
-            lines.append(f"| {r['num_envs']} | {r['label']} | failed: {r['error']} | | | | | | | |")
+            lines.append(f"| {r['num_envs']} | {r['label']} | failed: {r['error']} | | | | | | | | |")
             continue
+        spread = f"{100 * r['spread']:.0f} %" if r.get("spread") is not None else "-"
         lines.append(
-            f"| {r['num_envs']} | {r['label']} | {_fmt(r['env_steps_per_s'])} | {_fmt(r['substeps_per_s'])} | "
+            f"| {r['num_envs']} | {r['label']} | {_fmt(r['env_steps_per_s'])} | {spread} | "
+            f"{_fmt(r['substeps_per_s'])} | "
             f"{_fmt(r['ms_per_step'])} | {_fmt(r['vs_raw'], '.2f')} | {_fmt(r['x_mujoco_c_1core'], '.3g')} | "
             f"{_fmt(r['x_mujoco_c_all'], '.3g')} | {_fmt_bytes(r.get('mem_per_env_bytes'))} | "
             f"{_fmt_bytes(r.get('array_per_env_bytes'))} |"
@@ -949,8 +1027,24 @@ def write_markdown(results: dict, path: Path) -> None:
         "the MuJoCo C rows below. mem/env: "
         + ("; ".join(methods) or "-")
         + (" (on the CPU the first N also pays for loading the kernel modules)" if meta["device"] == "cpu" else "")
-        + ". arrays/env: bytes of the Warp arrays the layer holds (model, data, states, env buffers).",
+        + ". arrays/env: bytes of the Warp arrays the layer holds (model, data, states, env buffers). spread: "
+        "(slowest - fastest) / median repeat. The five layers are timed interleaved: in every repeat each runs "
+        "once, in an order rotated from repeat to repeat, so all see the same stretch of the rollout.",
     ]
+    checks = results.get("containment") or []
+    if checks:
+        lines += [
+            "",
+            "## Nested layers (an outer layer does the inner one's work and more)",
+            "",
+            "| N | outer | inner | outer / inner throughput (median of repeats) | noise allowed | faster beyond it? |",
+            "|---:|---|---|---:|---:|---|",
+        ]
+        for c in checks:
+            lines.append(
+                f"| {c['num_envs']} | {MEASUREMENTS[c['outer']]} | {MEASUREMENTS[c['inner']]} | {c['ratio']:.3f} | "
+                f"{100 * c['noise']:.0f} % | {'**yes: a timing artefact**' if c['violated'] else 'no'} |"
+            )
     train = [r for r in results["rows"] if r["measurement"] == "train" and not r["error"]]
     if train:
         lines += [
@@ -1082,6 +1176,7 @@ def failures(results: dict) -> list[str]:
 def save(results: dict, out_dir: Path, final: bool = False) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     add_ratios(results)
+    results["containment"] = containment(results)
     (out_dir / "benchmark.json").write_text(json.dumps(results, indent=2, default=str) + "\n")
     if final:
         write_markdown(results, out_dir / "benchmark.md")

@@ -77,3 +77,18 @@ def test_bad_options_are_a_usage_error(tmp_path, capsys):
     assert main(["--device", "cpu", "--out", str(tmp_path), "--solver-options", "{iterations: 1}"]) == 2
     assert "--solver-options is not valid JSON" in capsys.readouterr().err
     assert main(["--device", "cpu", "--out", str(tmp_path), "--num-envs", "0"]) == 2
+
+
+def test_nested_layers_are_timed_together_and_none_beats_the_one_it_contains(tmp_path):
+    """The five layers are timed interleaved (same stretch of the rollout); an outer layer (e.g. HopEnv.step) is
+    never faster than a layer it contains (e.g. mujoco_warp.step) beyond the noise of their paired repeats."""
+    argv = ["--device", "cpu", "--num-envs", "16", "--steps", "4", "--repeats", "7", "--warmup", "1"]
+    assert main([*argv, "--skip", "train", "mujoco-c", "--out", str(tmp_path)]) == 0
+    results = json.loads((tmp_path / "benchmark.json").read_text())
+    rows = {r["measurement"]: r for r in results["rows"]}
+    assert all(rows[m]["interleaved"] and len(rows[m]["seconds"]) == 7 for m in rows)
+    checks = results["containment"]
+    pairs = {("env_step", "env_graph"), ("env_graph", "sim_step"), ("sim_step", "solver_step")}
+    assert {(c["outer"], c["inner"]) for c in checks} == pairs | {("solver_step", "mjwarp_step")}
+    assert not [c for c in checks if c["violated"]], checks
+    assert "## Nested layers" in (tmp_path / "benchmark.md").read_text()
