@@ -401,7 +401,8 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
     """Compare, plot, stage the models and write OUT/RESULTS.md; returns its path."""
     from dataclasses import replace
 
-    from hopnewton.evaluate import EvalArgs, compare
+    from hopnewton.compare import compare
+    from hopnewton.evaluate import EvalArgs
 
     runs = {t: Run(out, t) for t in tasks}
     figs = out / "figures" / "results"
