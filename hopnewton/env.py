@@ -32,7 +32,7 @@ from hopnewton.sim import HopperSim
 METRIC_NAMES: tuple[str, ...] = (
     "power_w",  # mean electrical power of the four motors over the episode [W]
     "vx_error",  # mean |v_x - v_x_cmd| [m/s]
-    "apex_error",  # mean |z_apex - z_tgt| over the episode's apexes [m]
+    "apex_error",  # mean |z_apex - z_tgt| over the episode's apexes [m] (evaluation's apex: metrics.find_apexes)
     "contact_fraction",  # fraction of control steps with the foot on the ground
     "fell",  # 1 if the episode ended in a failure termination
 )
@@ -172,20 +172,26 @@ def episode_accumulate_kernel(
     pos_w: wp.array[wp.vec3],
     lin_vel_w: wp.array[wp.vec3],
     contact: wp.array[wp.int32],
+    touchdown: wp.array[wp.int32],
+    liftoff: wp.array[wp.int32],
     v_x_cmd: wp.array[float],
     z_tgt: wp.array[float],
     terminated: wp.array[wp.int32],
     cause: wp.array[wp.int32],
     done: wp.array[wp.bool],
     episode_length: wp.array[wp.int32],
-    vz_prev: wp.array[float],
+    flight: wp.array[wp.vec3],
     apex_count: wp.array[wp.int32],
     ep_terms: wp.array2d[float],
     ep_metrics: wp.array2d[float],
     last_terms: wp.array2d[float],
     last_metrics: wp.array2d[float],
 ):
-    """Episode sums of the reward terms and task metrics; on done, publish them and restart."""
+    """Episode sums of the reward terms and task metrics; on done, publish them and restart.
+
+    The apex is evaluation's (``hopnewton.metrics.find_apexes``): the highest COM height of a flight phase, from a
+    liftoff to the next touchdown with no reset between, counted when it lies above both ends (so hovering has
+    none). ``flight[env]`` = (in flight 0/1, height at liftoff, highest height since)."""
     env = wp.tid()
     for k in range(NUM_TERMS):
         ep_terms[env, k] = ep_terms[env, k] + terms[env, k]
@@ -196,10 +202,19 @@ def episode_accumulate_kernel(
     if cause[env] != CAUSE_NONFINITE:  # a non-finite state contributes no kinematic metrics
         ep_metrics[env, 0] = ep_metrics[env, 0] + p
         ep_metrics[env, 1] = ep_metrics[env, 1] + wp.abs(v[0] - v_x_cmd[env])
-        if vz_prev[env] > 0.0 and v[2] <= 0.0 and contact[env] == 0:
-            ep_metrics[env, 2] = ep_metrics[env, 2] + wp.abs(pos_w[env][2] - z_tgt[env])
-            apex_count[env] = apex_count[env] + 1
-        vz_prev[env] = v[2]
+        z = pos_w[env][2]
+        f = flight[env]
+        if f[0] > 0.5:
+            zmax = wp.max(f[2], z)
+            f = wp.vec3(1.0, f[1], zmax)
+            if touchdown[env] == 1:
+                if zmax > f[1] and zmax > z:
+                    ep_metrics[env, 2] = ep_metrics[env, 2] + wp.abs(zmax - z_tgt[env])
+                    apex_count[env] = apex_count[env] + 1
+                f = wp.vec3(0.0, 0.0, 0.0)
+        if liftoff[env] == 1:
+            f = wp.vec3(1.0, z, z)
+        flight[env] = f
         ep_metrics[env, 3] = ep_metrics[env, 3] + float(contact[env])
     if done[env]:
         steps = float(wp.max(episode_length[env], 1))
@@ -216,6 +231,7 @@ def episode_accumulate_kernel(
         for m in range(NUM_METRICS):
             ep_metrics[env, m] = 0.0
         apex_count[env] = 0
+        flight[env] = wp.vec3(0.0, 0.0, 0.0)  # a flight cut by a reset has no apex
 
 
 @wp.func
@@ -253,7 +269,7 @@ def sample_reset_kernel(
     throttle_prev: wp.array2d[float],
     omega: wp.array2d[float],
     episode_length: wp.array[wp.int32],
-    vz_prev: wp.array[float],
+    flight: wp.array[wp.vec3],
 ):
     """Random initial state and commands for the envs that are done."""
     env = wp.tid()
@@ -290,7 +306,7 @@ def sample_reset_kernel(
         throttle_prev[env, i] = 0.0
         omega[env, i] = 0.0
     episode_length[env] = 0
-    vz_prev[env] = 0.0
+    flight[env] = wp.vec3(0.0, 0.0, 0.0)
 
 
 @wp.kernel
@@ -397,7 +413,7 @@ class HopEnv:
         self.done = zeros(n, wp.bool)
         self.cause = zeros(n, wp.int32)
         self.episode_length = zeros(n, wp.int32)
-        self.vz_prev = zeros(n)
+        self.flight = zeros(n, wp.vec3)  # (in flight, height at liftoff, highest since): the apex of each hop
         self.apex_count = zeros(n, wp.int32)
         self.ep_terms = zeros((n, NUM_TERMS))
         self.ep_metrics = zeros((n, NUM_METRICS))
@@ -533,7 +549,7 @@ class HopEnv:
                 self.throttle_prev,
                 self.omega,
                 self.episode_length,
-                self.vz_prev,
+                self.flight,
             ],
         )
         self.sim.reset(self.done, self.reset_q, self.reset_qd)
@@ -625,13 +641,15 @@ class HopEnv:
                 s.pos_w,
                 s.lin_vel_w,
                 s.contact,
+                s.touchdown,
+                s.liftoff,
                 self.v_x_cmd,
                 self.z_tgt,
                 self.terminated,
                 self.cause,
                 self.done,
                 self.episode_length,
-                self.vz_prev,
+                self.flight,
                 self.apex_count,
             ],
             [self.ep_terms, self.ep_metrics, self.last_terms, self.last_metrics],
@@ -696,7 +714,8 @@ class HopEnv:
         """Per-finished-episode values (rsl-rl concatenates them over an iteration and averages)."""
         terms = self._last_terms_t[done]
         metrics = self._last_metrics_t[done]
-        log = {f"Episode_Reward/{name}": terms[:, k] for k, name in enumerate(TERM_NAMES)}
+        # the unweighted episode sum of each term (not Isaac Lab's Episode_Reward, a weighted rate per second)
+        log = {f"Episode_Term/{name}": terms[:, k] for k, name in enumerate(TERM_NAMES)}
         log.update({f"Metrics/{name}": metrics[:, k] for k, name in enumerate(METRIC_NAMES)})
         cause = self._cause_t[done]
         for k, name in enumerate(TERMINATION_CAUSES[1:], start=1):

@@ -614,10 +614,15 @@ def summary_line(metrics: dict) -> str:
     def g(key, digits=2):
         return fmt_summary(metrics[key], digits)
 
+    apex = metrics["apex_height_mean"]
+    n_envs = len(apex["per_env"])
+    # an env with no apex (it hovers, or never came down) has none to average: say how many the apex numbers cover
+    apex_envs = f", {apex['n']} of {n_envs} envs" if apex["n"] < n_envs else ""
     return (
         f"power {g('mean_power_w')} W (flight {g('mean_power_flight_w')}, stance {g('mean_power_stance_w')}) | "
         f"v_x {g('vx_mean')} m/s (RMS err {g('vx_rms_error', 3)}) | z RMS err {g('z_rms_error', 3)} m | "
-        f"apex {g('apex_height_mean', 3)} m (err {g('apex_height_error', 3)}) | hops {g('hop_frequency_hz')} Hz | "
+        f"apex {g('apex_height_mean', 3)} m (err {g('apex_height_error', 3)}{apex_envs}) | "
+        f"hops {g('hop_frequency_hz')} Hz | "
         f"drift {g('lateral_drift_m', 3)} m ({g('drift_per_5m', 3)} per 5 m) | "
         f"heading {g('heading_change_rad', 3)} rad | falls {int(sum(metrics['falls']['per_env']))}"
     )

@@ -60,7 +60,7 @@ def test_timed_out_env_is_reset(env):
     lo, hi = env.cfg.init_z_range
     assert lo <= o[0] <= hi  # z of a fresh initial state
     assert torch.all(o[11:15] == 0)  # no previous action after a reset
-    assert len(extras["log"]["Episode_Reward/manifold"]) == 1
+    assert len(extras["log"]["Episode_Term/manifold"]) == 1
 
 
 def test_nan_actions_are_counted_and_never_reach_physics(env):

@@ -57,7 +57,7 @@ def test_same_seed_same_rollout_other_seed_another():
 
 
 PER_ENV_BUFFERS = (
-    "throttle_prev", "omega", "v_x_cmd", "z_tgt", "episode_length", "vz_prev", "apex_count", "ep_terms", "ep_metrics",
+    "throttle_prev", "omega", "v_x_cmd", "z_tgt", "episode_length", "flight", "apex_count", "ep_terms", "ep_metrics",
     "motor_gain", "obs", "critic_extra", "reward", "terms",
 )  # fmt: skip
 
@@ -79,7 +79,7 @@ def test_masked_reset_touches_only_the_done_envs():
         a, b = getattr(ref, name).numpy(), getattr(env, name).numpy()
         np.testing.assert_array_equal(a[others], b[others], err_msg=name)
     assert env.episode_length.numpy()[2] == 0
-    for name in ("throttle_prev", "omega", "ep_terms", "ep_metrics", "vz_prev", "apex_count"):
+    for name in ("throttle_prev", "omega", "ep_terms", "ep_metrics", "flight", "apex_count"):
         assert not np.any(getattr(env, name).numpy()[2]), name
     lo, hi = env.cfg.init_z_range
     assert lo <= env.sim.pos_w.numpy()[2, 2] <= hi + 0.05  # a fresh initial state (one step after the reset)
@@ -145,3 +145,23 @@ def test_onnx_and_torchscript_exports_agree():
         out_jit = jit(obs).numpy()
     np.testing.assert_allclose(out_onnx, out_jit, atol=1e-5)
     assert out_jit.min() >= 0.0 and out_jit.max() <= 1.0
+
+
+def test_training_logs_the_apex_evaluation_measures():
+    """The env's episode apex error (Metrics/apex_error) uses evaluation's apex: the highest point of each flight
+    between liftoff and touchdown. Over a rollout without resets, the env's running sum equals the one computed
+    from the recorded trajectory by hopnewton.metrics.find_apexes."""
+    from hopnewton import REPO_ROOT
+    from hopnewton import evaluate as ev
+
+    args = ev.parse_args(["--checkpoint", str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt"), "--vx", "0"])
+    source = ev.resolve_policy(args.checkpoint)
+    env_cfg = ev.build_env_config(source, args, 4, (0.0, 0.0), 0.45)
+    env = ev.make_env(env_cfg, args)
+    traj = ev.rollout(env, ev.make_policy(source, env), 250, np.zeros(4), np.full(4, 0.45))
+    assert not traj.done.any()
+    count, err = env.apex_count.numpy(), env.ep_metrics.numpy()[:, 2]
+    for i in range(4):
+        _, heights = ev.find_apexes(traj, i)
+        assert count[i] == len(heights) >= 2
+        assert err[i] == pytest.approx(np.sum(np.abs(np.array(heights) - 0.45)), rel=1e-5)
