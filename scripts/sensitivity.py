@@ -4,7 +4,7 @@
     python scripts/sensitivity.py --quick    # 3 stiffnesses x 2 speeds, one identification seed
     python scripts/sensitivity.py --json docs/sensitivity.json --fig-dir docs/figures --overwrite   # the docs
 
-See docs/SENSITIVITY.md for the method and the results, hopnewton/sensitivity.py for the options.
+See docs/SENSITIVITY.md for the method and the results, hopnewton/sensitivity/ for the options.
 """
 
 import os

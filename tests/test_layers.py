@@ -41,18 +41,27 @@ def _imports(path: Path) -> set[str]:
     return found
 
 
-MODULES = sorted(p.stem for p in (REPO_ROOT / "hopnewton").glob("*.py"))
+PACKAGE = REPO_ROOT / "hopnewton"
+# a subpackage (hopnewton/sensitivity/) is one entry of LAYERS: its modules take its layer
+FILES = {str(p.relative_to(PACKAGE).with_suffix("")): p for p in sorted(PACKAGE.rglob("*.py"))}
+MODULES = sorted(FILES)
+
+
+def _layer(module: str) -> int:
+    top = module.split("/")[0]
+    return LAYER_OF[top if top in LAYER_OF else module]
 
 
 def test_every_module_has_a_layer():
-    assert set(MODULES) <= set(LAYER_OF), f"give these a layer in LAYERS: {sorted(set(MODULES) - set(LAYER_OF))}"
+    missing = [m for m in MODULES if m.split("/")[0] not in LAYER_OF]
+    assert not missing, f"give these a layer in LAYERS: {missing}"
 
 
 @pytest.mark.parametrize("module", MODULES)
 def test_no_module_imports_one_above_it(module):
-    upward = {dep: LAYER_OF[dep] for dep in _imports(REPO_ROOT / "hopnewton" / f"{module}.py")}
-    upward = {dep: layer for dep, layer in upward.items() if layer > LAYER_OF[module]}
-    assert not upward, f"{module} (layer {LAYER_OF[module]}) imports {upward}"
+    upward = {dep: LAYER_OF[dep] for dep in _imports(FILES[module])}
+    upward = {dep: layer for dep, layer in upward.items() if layer > _layer(module)}
+    assert not upward, f"{module} (layer {_layer(module)}) imports {upward}"
 
 
 def test_tasks_import_only_the_mdp_and_below():
