@@ -1,7 +1,7 @@
 """Throughput benchmark: ``python scripts/benchmark.py [--device cuda:0] [--sweep-options] [--profile]``.
 
 Writes benchmark.json, benchmark.md and throughput.png to out/benchmarks/<device-name>/, or to ``--out DIR``
-(the committed results: ``--out docs/benchmarks/<device-name> --overwrite``); see hopnewton/benchmark.py for what
+(the committed results: ``--out docs/benchmarks/<device-name> --overwrite``); see hopnewton/benchmark/ for what
 each row measures and docs/PERFORMANCE.md for the results.
 """
 
