@@ -11,7 +11,7 @@ from hopnewton import REPO_ROOT
 LAYERS = {
     0: ("__init__", "cli", "outputs", "limits", "graph"),  # plumbing: no physics
     1: ("model", "motor", "analytic", "sim"),  # the hopper and its physics
-    2: ("observations", "rewards", "curriculum", "env_config", "env"),  # the task's MDP and the rsl-rl VecEnv
+    2: ("observations", "rewards", "curriculum", "env_config", "env_kernels", "env"),  # the MDP and its VecEnv
     3: ("tasks",),  # the task registry (tasks/, outside the package)
     4: ("config", "policy", "runner", "controllers"),  # the rsl-rl side and the baselines
     5: (  # the tools behind scripts/
