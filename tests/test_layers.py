@@ -15,10 +15,9 @@ LAYERS = {
     3: ("tasks",),  # the task registry (tasks/, outside the package)
     4: ("config", "policy", "runner", "controllers"),  # the rsl-rl side and the baselines
     5: (  # the tools behind scripts/
-        "train", "export_policy", "evaluate", "eval_args", "rollout", "policies", "metrics", "figures", "compare",
-        "evaluate_grid",
-        "curves", "render", "play", "export_usd", "report",
-        "reproduce", "benchmark", "sensitivity", "fuzz",
+        "train", "train_args", "export_policy", "evaluate", "eval_args", "rollout", "policies", "metrics",
+        "figures", "compare", "evaluate_grid", "curves", "render", "play", "export_usd", "report", "reproduce",
+        "benchmark", "sensitivity", "fuzz",
     ),
 }  # fmt: skip
 LAYER_OF = {name: layer for layer, names in LAYERS.items() for name in names}
