@@ -91,3 +91,8 @@ def test_console_entry_points_are_the_scripts():
         assert callable(getattr(importlib.import_module(module), func)), name
         script = REPO_ROOT / "scripts" / f"{module.split('.')[-1]}.py"
         assert f"from {module} import main" in script.read_text(), name
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_no_module_is_much_over_500_lines(module):
+    assert len(FILES[module].read_text().splitlines()) <= 520, f"{module}: split it along its seams"

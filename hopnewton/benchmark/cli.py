@@ -17,9 +17,10 @@ from hopnewton.benchmark.config import (
     BenchConfig,
     BenchmarkError,
 )
-from hopnewton.benchmark.measure import measure_num_envs, measure_profile, measure_sweep
+from hopnewton.benchmark.measure import measure_num_envs
 from hopnewton.benchmark.mujoco_c import measure_mujoco_c
 from hopnewton.benchmark.report import _num_cores, collect_meta, device_name, failures, save
+from hopnewton.benchmark.sweep import measure_profile, measure_sweep
 from hopnewton.cli import ArgumentParser
 from hopnewton.outputs import fresh_dir
 
