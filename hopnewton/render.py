@@ -22,6 +22,8 @@ CAMERA_DISTANCE_M = 1.1
 """Distance of the camera from the hopper's path (world -y side)."""
 CAMERA_HEIGHT_M = 0.35
 CAMERA_PITCH_DEG = -6.0
+GIF_COLORS = 48
+"""Palette of a .gif (the scene is sky, a grey floor and a grey hopper: 48 colours keep it clean and the file small)."""
 VIZ_INSTALL = "pip install -e '.[viz]'"
 
 
@@ -91,7 +93,7 @@ class VideoWriter:
         if self._gif:
             from PIL import Image
 
-            self._frames.append(Image.fromarray(frame).quantize(colors=128, method=Image.Quantize.MEDIANCUT))
+            self._frames.append(Image.fromarray(frame).quantize(colors=GIF_COLORS, method=Image.Quantize.MEDIANCUT))
             return
         if self._writer is None:
             h, w = frame.shape[:2]
