@@ -62,10 +62,8 @@ def sample_frames(traj: Trajectory, fps: float, spacing_m: float) -> SampledFram
         raise ValueError("the trajectory has no body_q (roll out with record_body_q=True)")
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
-    duration = traj.num_steps * traj.dt
-    n_frames = int(math.floor(duration * fps + 1e-9)) + 1
-    times = np.arange(n_frames) / fps
-    steps = np.clip(np.rint(times / traj.dt).astype(int), 0, traj.num_steps)
+    steps = traj.frame_steps(fps)
+    times = np.arange(len(steps)) / fps
     bq = traj.body_q[steps]  # (F, N, 2, 7)
     speed = np.linalg.norm(traj.lin_vel_w[steps], axis=-1)
     done_cum = np.concatenate([np.zeros((1, traj.num_envs), int), np.cumsum(traj.done, axis=0)])  # (K+1, N)

@@ -12,7 +12,6 @@ Frame f at t = f / fps shows the recorded control step nearest in time (the same
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -147,12 +146,6 @@ def follow_camera(viewer, body_pos: np.ndarray) -> None:
     viewer.set_camera(wp.vec3(x, y - CAMERA_DISTANCE_M, CAMERA_HEIGHT_M), pitch=CAMERA_PITCH_DEG, yaw=90.0)
 
 
-def frame_steps(traj, fps: float) -> np.ndarray:
-    """Index of the recorded state shown in each frame: the one nearest to t_f = f / fps."""
-    n_frames = int(math.floor(traj.num_steps * traj.dt * fps + 1e-9)) + 1
-    return np.minimum(np.rint(np.arange(n_frames) / fps / traj.dt).astype(int), traj.num_steps)
-
-
 class OffscreenRenderer:
     """A one-world copy of the hopper's Newton model drawn by a headless ViewerGL, one pose at a time."""
 
@@ -194,7 +187,7 @@ def render_video(
     renderer = OffscreenRenderer(asset_path, size)
     writer = VideoWriter(Path(path), fps)
     try:
-        steps = frame_steps(traj, fps)
+        steps = traj.frame_steps(fps)
         for k in steps:
             frame = renderer.frame(traj.body_q[k, env], dt=1.0 / fps)
             writer.append(draw_text(frame, overlay_line(traj, int(k), env)) if text else frame)

@@ -167,6 +167,12 @@ class Trajectory:
         """(K + 1,) state times [s]."""
         return np.arange(self.num_steps + 1) * self.dt
 
+    def frame_steps(self, fps: float) -> np.ndarray:
+        """Index of the recorded state shown in each frame of a video or USD stage at ``fps``: the one nearest to
+        t_f = f / fps, f = 0 .. floor(duration fps)."""
+        n_frames = int(math.floor(self.num_steps * self.dt * fps + 1e-9)) + 1
+        return np.clip(np.rint(np.arange(n_frames) / fps / self.dt).astype(int), 0, self.num_steps)
+
     def save(self, path: Path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
         arrays["dt"] = np.asarray(self.dt)
@@ -269,7 +275,6 @@ def rollout(
     else:
         schedule = np.broadcast_to(v_x_cmd, (max(num_steps, 1), n)).copy()
     commands = PinnedCommands(env, schedule[0], z_tgt)
-    vx, zt = commands.vx, commands.z
 
     s = env.sim
     state_arrays = {
@@ -313,9 +318,9 @@ def rollout(
         done = dones.bool()
         steps["done"].append(done.cpu().numpy())
         record_state()
-        changed = k + 1 < num_steps and not np.array_equal(schedule[k + 1], vx)
+        changed = k + 1 < num_steps and not np.array_equal(schedule[k + 1], commands.vx)
         if changed:
-            vx[:] = schedule[k + 1]
+            commands.vx[:] = schedule[k + 1]
         any_done = bool(done.any())
         if any_done:
             policy.reset(done)
@@ -332,7 +337,7 @@ def rollout(
         dt=float(env.control_dt),
         **{k: np.stack(v) for k, v in states.items()},
         v_x_cmd=np.concatenate([schedule[:num_steps], schedule[-1:]]).astype(np.float64),
-        z_tgt=np.tile(zt.astype(np.float64), (num_steps + 1, 1)),
+        z_tgt=np.tile(commands.z.astype(np.float64), (num_steps + 1, 1)),
         **{k: np.stack(v) for k, v in steps.items()},
         mass_kg=asset.body_mass_kg * mass_scale + asset.foot_mass_kg,
         mass_scale=mass_scale,
