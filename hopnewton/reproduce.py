@@ -131,6 +131,12 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     if run_dir is None:
         run_dir = _train(task, out, device, size, seed, time_limit_s, status)
         save()
+        if status["stage"] == "train":
+            record = read_json(run_dir / "record.json") or {}
+            raise ReproduceError(
+                f"{task}: the training stopped at its time limit after {record.get('iterations')} of "
+                f"{record.get('max_iterations')} iterations; continue it with --continue --out {out}"
+            )
     checkpoint = final_checkpoint(run_dir)
     for name, args in evaluations(task, size, checkpoint).items():
         if status["evaluations"].get(name, {}).get("rc") == 0:
@@ -167,10 +173,16 @@ def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
         argv += ["--seed", str(seed)]
     if time_limit_s is not None:
         argv += ["--time-limit-s", f"{time_limit_s:g}"]
+    if status.get("run_dir"):  # an earlier call stopped at its time limit: this one continues that training
+        argv += ["--resume", str(final_checkpoint(out / status["run_dir"]))]
     t0 = time.time()
     run_dir = train.train(train.parse_args(argv))
+    from hopnewton.report import read_json
+
+    stopped = (read_json(run_dir / "record.json") or {}).get("stopped_by_time_limit", False)
     # relative to ``out``, so that a run finished elsewhere (--continue, --report-only) still finds it
-    status.update(run_dir=str(run_dir.relative_to(out)), train_s=round(time.time() - t0, 1), stage="evaluate")
+    status.update(run_dir=str(run_dir.relative_to(out)), stage="train" if stopped else "evaluate")
+    status["train_s"] = round(status.get("train_s", 0.0) + time.time() - t0, 1)
     return run_dir
 
 
@@ -215,8 +227,9 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
         "--continue",
         dest="resume",
         action="store_true",
-        help="finish an interrupted run in --out: keep its finished trainings and successful evaluations, do what "
-        "is missing (a training that was interrupted starts again)",
+        help="finish a run in --out: keep its finished trainings and successful evaluations, do what is missing "
+        "(a training stopped by --time-limit-s continues from its last checkpoint; one that was killed starts "
+        "again)",
     )
     a = p.parse_args(argv)
     unknown = [t for t in a.tasks if t not in tasks.TASKS]

@@ -21,15 +21,19 @@ class ProgressLogger(Logger):
     console block, keeping a per-iteration history (``progress.csv``) and ending the run after the iteration
     that crosses the time limit."""
 
-    def __init__(self, *args, total_iterations: int, time_limit_s=None, start: int = 0, **kwargs):
+    def __init__(self, *args, total_iterations: int, time_limit_s=None, start: int = 0, prior_rows=(), **kwargs):
         super().__init__(*args, **kwargs)
         self.start = start
         self.time_limit_s = time_limit_s
         self.total = total_iterations
+        """Iterations of this call (a resumed training: those left after ``start``)."""
         self.samples = self.num_envs * self.cfg["num_steps_per_env"] * self.gpu_world_size  # all ranks
         self.t0 = time.time()
         self.done = 0
-        self.history: list[dict] = []
+        self.history: list[dict] = [dict(r) for r in prior_rows]
+        """One row per iteration of the whole training: an earlier part's rows (``prior_rows``, progress.csv) first."""
+        last = self.history[-1] if self.history else {}
+        self.offset_s, self.offset_steps = float(last.get("wall_s", 0.0)), int(float(last.get("env_steps", 0)))
 
     def _extra(self, key: str) -> float | None:
         import torch
@@ -63,7 +67,8 @@ class ProgressLogger(Logger):
         self.done += 1
         elapsed = time.time() - self.t0
         eta = elapsed / self.done * (self.total - self.done)
-        row = {"iteration": it + 1, "wall_s": round(elapsed, 3), "env_steps": self.done * self.samples}
+        row = {"iteration": it + 1, "wall_s": round(self.offset_s + elapsed, 3)}
+        row["env_steps"] = self.offset_steps + self.done * self.samples
         row.update(mean_reward=mean_reward, power_w=power, vx_error=vx_err, apex_error=apex)
         row.update(contact_fraction=contact, fell=fell, vx_cmd_max=vx_max)
         self.history.append(row)

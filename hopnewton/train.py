@@ -22,6 +22,7 @@ from pathlib import Path
 from hopnewton import REPO_ROOT, quiet_warp
 from hopnewton.cli import first_line
 from hopnewton.config import to_jsonable
+from hopnewton.resume import continuation, whole_record
 from hopnewton.train_args import (  # noqa: F401 (re-exported: hopnewton.train.build_configs, ...)
     TrainArgs,
     TrainError,
@@ -147,6 +148,11 @@ def train(args: TrainArgs) -> Path | None:
     start = 0
     if args.resume:  # rsl-rl stores the index of the last finished iteration: the run continues after it
         start = int(check_checkpoint(args.resume).get("iter", -1)) + 1
+        if start >= iterations:
+            raise TrainError(
+                f"{args.resume} has done {start} of the training's {iterations} iterations: nothing left to "
+                "continue (--max-iterations counts the whole training)"
+            )
     init_from = default_init(args, env_cfg.device)
     if init_from:
         check_checkpoint(init_from)
@@ -169,17 +175,21 @@ def train(args: TrainArgs) -> Path | None:
         with contextlib.redirect_stdout(io.StringIO()):
             probe = OnPolicyRunner(env, ppo_cfg, None, device=env_cfg.device)
         load_checkpoint(probe, weights, env_cfg.device)
+    config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
+    config["init_from"] = portable_path(init_from) if init_from else None
+    config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
+    config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
+    config = json.loads(json.dumps(config))
+    cont = continuation(args.resume, start, config) if args.resume else None
     log_dir = None
     if rank == 0:
         log_dir = make_log_dir(args.log_root, args.task, args.run_name)
-        config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
-        config["init_from"] = portable_path(init_from) if init_from else None
-        config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
-        config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
         (log_dir / "config.json").write_text(json.dumps(config, indent=2))
     from hopnewton.runner import HopRunner, TimeUp
 
-    progress = {"total_iterations": iterations, "time_limit_s": args.time_limit_s, "start": start}
+    progress = {"total_iterations": iterations - start, "time_limit_s": args.time_limit_s, "start": start}
+    if cont is not None:
+        progress["prior_rows"] = cont.rows
     runner = HopRunner(env, ppo_cfg, str(log_dir) if log_dir else None, env_cfg.device, progress)
     if args.resume:
         load_checkpoint(runner, args.resume, env_cfg.device)
@@ -201,7 +211,7 @@ def train(args: TrainArgs) -> Path | None:
     printer = runner.logger
     stopped = False
     try:
-        runner.learn(num_learning_iterations=iterations)
+        runner.learn(num_learning_iterations=iterations - start)
     except TimeUp:
         stopped = True
         if log_dir:
@@ -211,6 +221,7 @@ def train(args: TrainArgs) -> Path | None:
         paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
         printer.write_csv(log_dir / "progress.csv")
         record = run_record(args, env_cfg, ppo_cfg, printer.done, time.time() - t_start, iterations, start, stopped)
+        record = whole_record(record, cont)
         (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
         if args.final_eval:

@@ -46,16 +46,40 @@ def test_committed_model_config_equals_task_defaults(task):
     record = json.loads((d / "record.json").read_text())
     # what `python scripts/train.py --task TASK` builds on the device the model was trained on
     env_cfg, ppo_cfg = build_configs(parse_args(["--task", task, "--device", record["device"]]))
-    assert saved["task"] == task and saved["resume"] is None and saved.get("init_from") is None
+    parts = record.get("parts") or [record]
+    assert saved["task"] == task and saved.get("init_from") is None
+    assert (saved["resume"] is None) == (len(parts) == 1)  # a continuation is only ever of the same training
     assert saved["max_iterations"] == tasks.budget(task).max_iterations
     assert _without_asset_path(_with_added_fields(saved["env"])) == _without_asset_path(to_jsonable(env_cfg))
     assert saved["ppo"] == to_jsonable(ppo_cfg)
     assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]
-    # nothing that changes what is trained: no override, resume, budget, size, seed or preset
+    # nothing that changes what is trained: no override, budget, size, seed or preset; the training may go on over
+    # several calls, each the first command plus --resume of the previous call's last checkpoint
     changing = ("--resume", "--max-iterations", "--num-envs", "--seed", "--ppo-preset", "--reward-preset")
     assert not [a for a in record["command"].split()[4:] if "=" in a or a in changing]
-    # the whole budget ran (a --time-limit-s guard may be set, but it must not have fired)
-    assert record["iterations"] == saved["max_iterations"] and not record.get("stopped_by_time_limit", False)
+    assert parts[0]["command"] == record["command"]
+    for earlier, later in zip(parts[:-1], parts[1:], strict=True):
+        assert _without_call_options(later["command"]) == _without_call_options(record["command"])
+        assert "--resume" in later["command"].split() and earlier["stopped_by_time_limit"]
+        assert later["start_iteration"] == earlier["start_iteration"] + earlier["iterations"]
+    # the whole budget ran (a --time-limit-s guard may end a call, but not the training)
+    assert record["iterations"] == saved["max_iterations"] == sum(p["iterations"] for p in parts)
+    assert not record.get("stopped_by_time_limit", False)
+
+
+def _without_call_options(command: str) -> list[str]:
+    """A training call's command without what may differ between the calls of one training: where it logs, its
+    time guard, and the checkpoint it continues."""
+    words, out = command.split(), []
+    skip = {"--resume", "--time-limit-s", "--log-root", "--run-name"}
+    i = 0
+    while i < len(words):
+        if words[i] in skip:
+            i += 2
+            continue
+        out.append(words[i])
+        i += 1
+    return out
 
 
 @pytest.mark.parametrize("task", tasks.TASKS)

@@ -82,3 +82,26 @@ def test_update_repo_refuses_an_incomplete_run(quick_run, tmp_path):
     with pytest.raises(ReportError, match="hop_forward_naive is not finished"):
         update_repo(out, tasks.TASKS, repo=repo)
     assert (repo / "models" / "hop_forward_naive" / "model_1.pt").read_text() == "committed"
+
+
+def test_a_training_stopped_by_its_time_limit_is_continued_not_restarted(tmp_path):
+    """One training over two calls (a GPU call is at most 10 minutes): the first stops at its time limit and does
+    not evaluate; --continue resumes its last checkpoint to the budget, and the record is of the whole training."""
+    import dataclasses
+
+    from hopnewton.report import read_json
+    from hopnewton.reproduce import QUICK, ReproduceError, worker
+
+    size = dataclasses.replace(QUICK, train_args=("--num-envs", "4", "--max-iterations", "3", "--from-scratch"))
+    out = tmp_path / "run"
+    with pytest.raises(ReproduceError, match="stopped at its time limit after 1 of 3 iterations"):
+        worker("hop_in_place", out, "cpu", size, 0, time_limit_s=1e-6)
+    status = read_json(out / "tasks" / "hop_in_place" / "status.json")
+    assert status["stage"] == "train" and not status["evaluations"]
+    worker("hop_in_place", out, "cpu", size, 0, time_limit_s=None)
+    status = read_json(out / "tasks" / "hop_in_place" / "status.json")
+    assert status["stage"] == "done" and status["evaluations"]["headline"]["rc"] == 0
+    record = read_json(out / status["run_dir"] / "record.json")
+    assert record["iterations"] == 3 and [p["iterations"] for p in record["parts"]] == [1, 2]
+    assert "--resume" not in record["command"] and "--resume" in record["parts"][1]["command"]
+    assert len(list((out / "logs" / "hop_in_place").iterdir())) == 2  # one folder per call, no restart

@@ -1,5 +1,6 @@
 """scripts/train.py end to end on the CPU: checkpoint, resume, export, determinism, bad input."""
 
+import csv
 import json
 from pathlib import Path
 
@@ -61,15 +62,41 @@ def test_exported_policy_equals_live_policy(first_run):
     assert ((got >= 0) & (got <= 1)).all()
 
 
-def test_resume_continues_after_the_checkpoint(first_run, tmp_path, capsys):
-    run = _run(tmp_path, "--resume", str(first_run / "model_1.pt"))
+def test_resume_continues_the_training_to_its_budget(first_run, tmp_path, capsys):
+    run = _run(
+        tmp_path, "--seed", "7", "--run-name", "a", "--max-iterations", "4", "--resume", str(first_run / "model_1.pt")
+    )
     assert json.loads((run / "config.json").read_text())["resume"].endswith("model_1.pt")
-    # the checkpoint finished iterations 0 and 1: the resumed run does 2 and 3, numbered and saved as such
+    # the checkpoint finished iterations 0 and 1 of a training of 4: the resumed run does 2 and 3, numbered as such
     assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_3.pt"]
     final = torch.load(run / "model_3.pt", map_location="cpu", weights_only=False)
     assert final["iter"] == 3
     out = capsys.readouterr().out
     assert "it     3/4 |" in out and "it     4/4 |" in out
+    # the record and the history are the whole training's: both parts, one wall-clock and env-step axis
+    first, whole = (json.loads((d / "record.json").read_text()) for d in (first_run, run))
+    assert whole["iterations"] == 4 and whole["env_steps"] == 4 * 8 * 24 and whole["start_iteration"] == 0
+    assert [p["iterations"] for p in whole["parts"]] == [2, 2] and whole["command"] == first["command"]
+    assert "--resume" in whole["parts"][1]["command"]
+    assert whole["wall_clock_s"] == pytest.approx(first["wall_clock_s"] + whole["parts"][1]["wall_clock_s"], abs=0.2)
+    with (run / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4]
+    assert [int(r["env_steps"]) for r in rows] == [8 * 24 * k for k in (1, 2, 3, 4)]
+    walls = [float(r["wall_s"]) for r in rows]
+    assert walls == sorted(walls)
+
+
+def test_resume_with_another_config_or_nothing_left_is_one_line(first_run, tmp_path, capsys):
+    ckpt = str(first_run / "model_1.pt")
+    root = tmp_path / "logs"
+    base = ["--device", "cpu", "--num-envs", "8", "--seed", "7", "--log-root", str(root), "--resume", ckpt]
+    assert main([*base, "--max-iterations", "4", "env.reward.w_phase=0.5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "env.reward.w_phase is" in err and "--init-from" in err and len(err.splitlines()) == 1
+    assert main([*base, "--max-iterations", "2"]) == 2
+    assert "nothing left to continue" in capsys.readouterr().err
+    assert not root.exists()
 
 
 def test_same_seed_same_first_losses(first_run, tmp_path):
