@@ -4,8 +4,16 @@ from pathlib import Path
 
 __version__ = "0.1.0"
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_ASSET = REPO_ROOT / "usd" / "hopper.usda"
+PACKAGE_DIR = Path(__file__).resolve().parent
+IN_CHECKOUT = (PACKAGE_DIR.parent / "pyproject.toml").is_file()
+"""Imported from a clone (or an editable install of one), not from an installed wheel."""
+REPO_ROOT = PACKAGE_DIR.parent if IN_CHECKOUT else Path.cwd()
+"""The clone; for an installed wheel the working directory. Outputs (logs/, out/) go under it."""
+DATA_ROOT = PACKAGE_DIR.parent if IN_CHECKOUT else PACKAGE_DIR
+"""Where the asset and the committed models are: the clone's usd/ and models/, or the wheel's copies of them
+(hopnewton/assets/ and hopnewton/models/, links into the clone that the wheel build resolves: pyproject.toml)."""
+DEFAULT_ASSET = DATA_ROOT / ("usd" if IN_CHECKOUT else "assets") / "hopper.usda"
+MODELS_DIR = DATA_ROOT / "models"
 G = 9.81
 """Gravity [m/s^2]: the magnitude usd/author_hopper.py writes into the asset's physics scene (tests/test_asset.py
 checks that Newton's model uses it); every analytic formula, reward and controller takes it from here."""

@@ -126,9 +126,11 @@ def run_env_config(task: str, run_env: dict | None):
         env_cfg = from_jsonable(env_cfg, run_env)
     asset = Path(env_cfg.sim.asset)
     if not asset.is_absolute():  # stored relative to the project (hopnewton.train.portable_path)
-        from hopnewton import REPO_ROOT
+        from hopnewton import DATA_ROOT, IN_CHECKOUT
 
-        asset = REPO_ROOT / asset
+        if not IN_CHECKOUT and asset.parts[0] == "usd":  # a clone's run, read by an installed wheel
+            asset = Path("assets", *asset.parts[1:])
+        asset = DATA_ROOT / asset
         env_cfg = dataclasses.replace(env_cfg, sim=dataclasses.replace(env_cfg.sim, asset=asset))
     if not asset.is_file() and asset.name == DEFAULT_ASSET.name and DEFAULT_ASSET.is_file():
         print(f"note: {asset} not found; using {DEFAULT_ASSET}", file=sys.stderr)

@@ -18,6 +18,14 @@ from hopnewton.train_args import TrainError
 
 PART_KEYS = ("command", "commit", "device_name", "start_iteration", "iterations", "wall_clock_s")
 PART_KEYS += ("stopped_by_time_limit", "finished")
+NOTE_KEYS = ("killed", "reconstructed")
+"""Kept with a part when its record has them: a call ended by its host (a timeout, a machine taken back) before it
+wrote its record, which was then written from its log."""
+
+
+def part_of(record: dict) -> dict:
+    """The part-of-a-training summary of one call's record."""
+    return {k: record.get(k) for k in PART_KEYS} | {k: record[k] for k in NOTE_KEYS if k in record}
 
 
 @dataclass
@@ -56,7 +64,7 @@ def continuation(checkpoint: str, start: int, config: dict) -> Continuation:
                 )
     record = _read_json(run_dir / "record.json")
     if record is not None:
-        parts = record.get("parts") or [{k: record.get(k) for k in PART_KEYS}]
+        parts = record.get("parts") or [part_of(record)]
         if parts[-1].get("start_iteration", 0) + parts[-1].get("iterations", 0) == start:
             cont.parts = parts
     if (run_dir / "progress.csv").is_file():
@@ -67,7 +75,7 @@ def continuation(checkpoint: str, start: int, config: dict) -> Continuation:
 
 def whole_record(part: dict, cont: Continuation | None) -> dict:
     """The record of the whole training whose last part is ``part`` (run_record's dict of this call)."""
-    this = {k: part[k] for k in PART_KEYS}
+    this = part_of(part)
     if cont is None or not cont.known:
         return {**part, "parts": [this]}
     parts = [*cont.parts, this]

@@ -244,9 +244,11 @@ def load_checkpoint(runner, path: str, device: str, weights_only: bool = False) 
 
 def portable_path(path) -> str:
     """``path`` relative to the project when it lies inside it (so another clone uses its own asset)."""
+    from hopnewton import DATA_ROOT
+
     p = Path(path).resolve()
     try:
-        return str(p.relative_to(REPO_ROOT))
+        return str(p.relative_to(DATA_ROOT))
     except ValueError:
         return str(p)
 

@@ -259,7 +259,9 @@ def default_init(args: TrainArgs, device: str) -> str | None:
     task = tasks.budget(args.task).cpu_init_from
     if task is None:
         return None
-    return str(final_checkpoint(REPO_ROOT / "models" / task))
+    from hopnewton import MODELS_DIR
+
+    return str(final_checkpoint(MODELS_DIR / task))
 
 
 def max_iterations(args: TrainArgs, device: str = "cuda") -> int:

@@ -60,7 +60,8 @@ def test_committed_model_config_equals_task_defaults(task):
     assert parts[0]["command"] == record["command"]
     for earlier, later in zip(parts[:-1], parts[1:], strict=True):
         assert _without_call_options(later["command"]) == _without_call_options(record["command"])
-        assert "--resume" in later["command"].split() and earlier["stopped_by_time_limit"]
+        # an earlier call ended at its time limit, or was ended by its host after its last checkpoint
+        assert "--resume" in later["command"].split() and (earlier["stopped_by_time_limit"] or earlier.get("killed"))
         assert later["start_iteration"] == earlier["start_iteration"] + earlier["iterations"]
     # the whole budget ran (a --time-limit-s guard may end a call, but not the training)
     assert record["iterations"] == saved["max_iterations"] == sum(p["iterations"] for p in parts)
