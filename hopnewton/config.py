@@ -69,6 +69,9 @@ def _set(node: Any, path: list[str], value: Any, key: str) -> Any:
     if dataclasses.is_dataclass(node):
         names = [f.name for f in dataclasses.fields(node)]
         if part not in names:
+            renamed = getattr(node, "RENAMED_FIELDS", {})
+            if part in renamed:
+                raise OverrideError(f"override key '{key}': '{part}' is now called '{renamed[part]}'")
             raise OverrideError(f"unknown override key '{key}': '{part}' is not one of {', '.join(names)}")
         old = getattr(node, part)
         new = _set(old, rest, value, key) if rest else _coerce(key, old, value)
@@ -97,9 +100,21 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
+def with_current_names(default: Any, value: Any) -> Any:
+    """The JSON ``value`` of a config saved as ``default``'s type, with renamed fields under their current names
+    (a dataclass's ``RENAMED_FIELDS``); nothing else changes."""
+    if not (dataclasses.is_dataclass(default) and isinstance(value, dict)):
+        return value
+    renamed = getattr(default, "RENAMED_FIELDS", {})
+    value = {renamed.get(k, k): v for k, v in value.items()}
+    sub = {f.name: getattr(default, f.name) for f in dataclasses.fields(default)}
+    return {k: with_current_names(sub[k], v) if k in sub else v for k, v in value.items()}
+
+
 def from_jsonable(default: Any, value: Any) -> Any:
     """Rebuild ``default``'s type (nested dataclasses, tuples, paths) from the JSON ``value`` (``to_jsonable``)."""
     if dataclasses.is_dataclass(default) and isinstance(value, dict):
+        value = with_current_names(default, value)  # a config saved before a field was renamed
         kwargs = {}
         for f in dataclasses.fields(default):
             if f.name in value:

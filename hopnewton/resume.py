@@ -46,14 +46,17 @@ class Continuation:
         return bool(self.parts) and self.parts[-1]["start_iteration"] + self.parts[-1]["iterations"] == self.start
 
 
-def continuation(checkpoint: str, start: int, config: dict) -> Continuation:
+def continuation(checkpoint: str, start: int, config: dict, env_cfg) -> Continuation:
     """The continuation of ``checkpoint`` (``start`` iterations done) by a run of ``config`` (its config.json
-    dict); TrainError if the checkpoint's run was trained with another config."""
+    dict, of the EnvConfig ``env_cfg``); TrainError if the checkpoint's run was trained with another config."""
+    from hopnewton.config import with_current_names
+
     path = Path(checkpoint)
     run_dir = path.parent
     cont = Continuation(path, start)
     saved = _read_json(run_dir / "config.json")
     if saved is not None:
+        saved["env"] = with_current_names(env_cfg, saved.get("env"))
         for part in ("env", "ppo"):
             diff = _first_difference(saved.get(part), config[part], part, ignore={"env.device"})
             if diff:

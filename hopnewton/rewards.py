@@ -13,6 +13,7 @@ Inputs are per env and in the world frame unless named ``_b``: ``pos_w`` is the 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 import warp as wp
@@ -24,7 +25,7 @@ TERM_NAMES: tuple[str, ...] = (
     "manifold",  # exp(-lambda_e (E - z_tgt)^2), E = z + v_z^2 / (2 g) [+ k q^2 / (2 m g)]; eq. (5), (9)
     "naive",  # exp(-lambda_e |z - z_tgt|); the height-tracking ablation
     "phase",  # ReLU(u_bar v_z) [m/s]; eq. (7), (10)
-    "eff",  # -sum_i (P_elec_i - P_mech_i) [W]; eq. (11)
+    "waste",  # -P_waste = -sum_i (P_elec_i - P_mech_i) [W]; the paper's efficiency cost, eq. (11)
     "vel_track",  # exp(-((v_x - v_x_cmd)^2 + v_y^2) / sigma_v^2): the commanded planar velocity (v_x_cmd, 0)
     "lat_vel",  # -v_y^2 [m^2/s^2]
     "heading",  # -psi^2 [rad^2], psi = yaw of the body x axis from world +x
@@ -44,6 +45,9 @@ TermVec = wp.types.vector(length=NUM_TERMS, dtype=wp.float32)
 class RewardConfig:
     """Reward weights (all >= 0; the sign lives in the term) and the shape parameters of the bounded terms."""
 
+    RENAMED_FIELDS: ClassVar[dict[str, str]] = {"w_eff": "w_waste"}
+    """{old name: new name} of renamed fields: a saved config (config.json) with an old name still loads."""
+
     w_manifold: float = 6.0
     """Energy-manifold reward weight, the paper's w_e (Table II)."""
     lambda_e: float = 30.0
@@ -54,9 +58,10 @@ class RewardConfig:
     """Height-tracking ablation; off by default (the hop_forward_naive task sets 6 and w_manifold = 0)."""
     w_phase: float = 5.0
     """Positive-power-flow reward weight, the paper's w_p (Table II)."""
-    w_eff: float = 0.3
-    """Wasted-power penalty weight [1/W]; the paper's w_cost is 0.1 (Table II). At 0.1, hovering at z_tgt costs
-    0.71 per step against the manifold's 6 and is as good as hopping (docs/TRAINING.md)."""
+    w_waste: float = 0.3
+    """Wasted-power penalty weight [1/W], the paper's w_cost (0.1 in Table II) on P_waste = P_elec - P_mech of
+    eq. (11). At 0.1, hovering at z_tgt costs 0.71 per step against the manifold's 6 and is as good as hopping
+    (docs/TRAINING.md). Runs before the rename call it ``w_eff`` (``RENAMED_FIELDS``)."""
     w_vel_track: float = 3.0
     """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
     w_manifold. At 6 with sigma_v = 0.35, hop_forward flew at 18.7 W after 24M env-steps; at 3 / 0.5 it still
@@ -109,7 +114,7 @@ class RewardConfig:
         penalties."""
         return cls(
             lambda_e=10.0,
-            w_eff=0.1,
+            w_waste=0.1,
             w_vel_track=3.0,
             sigma_v=0.5,
             w_heading=0.0,
@@ -408,7 +413,7 @@ def reward_terms_np(
         "manifold": np.exp(-cfg.lambda_e * (energy - z_tgt) ** 2),
         "naive": np.exp(-cfg.lambda_e * np.abs(z - z_tgt)),
         "phase": np.maximum(u_bar * v_z, 0.0) * phase_gate_np(contact, energy, z_tgt, cfg),
-        "eff": -p_waste,
+        "waste": -p_waste,
         "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2 + v_y**2) / cfg.sigma_v**2),
         "lat_vel": -(v_y**2),
         "heading": -(psi**2),

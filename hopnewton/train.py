@@ -180,7 +180,7 @@ def train(args: TrainArgs) -> Path | None:
     config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
     config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
     config = json.loads(json.dumps(config))
-    cont = continuation(args.resume, start, config) if args.resume else None
+    cont = continuation(args.resume, start, config, env_cfg) if args.resume else None
     log_dir = None
     if rank == 0:
         log_dir = make_log_dir(args.log_root, args.task, args.run_name)

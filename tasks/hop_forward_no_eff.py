@@ -1,4 +1,4 @@
-"""hop_forward_no_eff: the ablation without the wasted-power penalty (w_cost = 0)."""
+"""hop_forward_no_eff: the ablation without the wasted-power penalty (w_waste, the paper's w_cost, = 0)."""
 
 from tasks import hop_forward
 from tasks.ppo import default_budget, default_ppo
@@ -6,7 +6,7 @@ from tasks.ppo import default_budget, default_ppo
 
 def env_config():
     cfg = hop_forward.command_env_config()
-    cfg.reward.w_eff = 0.0
+    cfg.reward.w_waste = 0.0
     return cfg
 
 

@@ -7,7 +7,7 @@ import pytest
 
 import tasks
 from hopnewton import REPO_ROOT
-from hopnewton.config import to_jsonable
+from hopnewton.config import to_jsonable, with_current_names
 from hopnewton.curriculum import CommandCurriculum
 from hopnewton.train import build_configs, parse_args
 
@@ -50,7 +50,8 @@ def test_committed_model_config_equals_task_defaults(task):
     assert saved["task"] == task and saved.get("init_from") is None
     assert (saved["resume"] is None) == (len(parts) == 1)  # a continuation is only ever of the same training
     assert saved["max_iterations"] == tasks.budget(task).max_iterations
-    assert _without_asset_path(_with_added_fields(saved["env"])) == _without_asset_path(to_jsonable(env_cfg))
+    saved_env = with_current_names(env_cfg, _with_added_fields(saved["env"]))  # w_eff was renamed w_waste
+    assert _without_asset_path(saved_env) == _without_asset_path(to_jsonable(env_cfg))
     assert saved["ppo"] == to_jsonable(ppo_cfg)
     assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]
     # nothing that changes what is trained: no override, budget, size, seed or preset; the training may go on over

@@ -16,7 +16,7 @@ G = 9.81
 F_MAX = MotorConfig().f_max_n
 # float32 kernel vs float64 reference on identical (float32-representable) inputs: each term is a chain of
 # < 10 float32 operations with O(1) condition numbers (~20 ulp = 2.4e-6 relative); the absolute floor covers
-# terms that cancel to ~0 from O(10) operands (eff = -sum(P_elec - P_mech) with P ~ 10 W: 10 x 1.2e-7 x 4).
+# terms that cancel to ~0 from O(10) operands (waste = -sum(P_elec - P_mech) with P ~ 10 W: 10 x 1.2e-7 x 4).
 RTOL32 = 1e-5
 ATOL32 = 1e-5
 # hand-derived expectations vs the reference run on float32-rounded inputs (0.2 m, sin 45 deg, ...): the
@@ -122,11 +122,11 @@ def test_defaults_keep_table_ii_where_the_recipe_does_not_deviate():
     """w_e and w_p are Table II's; lambda_e and w_cost are the recipe's documented deviations (docs/TRAINING.md)."""
     cfg = RewardConfig()
     assert (cfg.w_manifold, cfg.w_phase) == (6.0, 5.0)
-    assert (cfg.lambda_e, cfg.w_eff) == (30.0, 0.3) and cfg.manifold_spring_energy
+    assert (cfg.lambda_e, cfg.w_waste) == (30.0, 0.3) and cfg.manifold_spring_energy
     assert cfg.w_naive == 0.0
 
 
-@pytest.mark.parametrize("field", ["w_manifold", "w_eff", "w_termination", "lambda_e", "sigma_v"])
+@pytest.mark.parametrize("field", ["w_manifold", "w_waste", "w_termination", "lambda_e", "sigma_v"])
 @pytest.mark.parametrize("value", [-1.0, float("nan")])
 def test_invalid_weight_raises_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
@@ -161,7 +161,7 @@ def test_kernel_matches_reference_on_random_inputs(seed):
     assert np.all((terms[:, COL["vel_track"]] >= 0.0) & (terms[:, COL["vel_track"]] <= 1.0))
     assert np.all(terms[:, COL["phase"]] >= 0.0)
     assert np.all(terms[:, COL["heading"]] >= -(math.pi**2) - 1e-5)
-    for name in ("eff", "lat_vel", "heading", "yaw_rate", "upright", "action_rate", "termination"):
+    for name in ("waste", "lat_vel", "heading", "yaw_rate", "upright", "action_rate", "termination"):
         assert np.all(terms[:, COL[name]] <= 0.0), name
 
 
@@ -253,7 +253,7 @@ def test_penalties_on_simple_states():
     np.testing.assert_allclose(t[:, COL["lat_vel"]], [-0.25, 0.0, 0.0, 0.0], **HAND_TOL)
     np.testing.assert_allclose(t[:, COL["yaw_rate"]], [-4.0, 0.0, 0.0, 0.0], **HAND_TOL)
     np.testing.assert_allclose(t[:, COL["upright"]], [0.0, -1.0, -2.0, 0.0], **HAND_TOL)
-    np.testing.assert_allclose(t[:, COL["eff"]], [-4 * (4.645 - 2.873), 0.0, 0.0, -1.5], **HAND_TOL)
+    np.testing.assert_allclose(t[:, COL["waste"]], [-4 * (4.645 - 2.873), 0.0, 0.0, -1.5], **HAND_TOL)
     np.testing.assert_allclose(t[:, COL["action_rate"]], [-2.0, 0.0, 0.0, 0.0], **HAND_TOL)
     np.testing.assert_allclose(t[:, COL["alive"]], 1.0)
     np.testing.assert_allclose(t[:, COL["termination"]], [0.0, -1.0, 0.0, 0.0])
@@ -303,6 +303,16 @@ def test_heading_is_the_yaw_of_the_body_x_axis():
 def test_paper_preset_is_the_paper_reward():
     """RewardConfig.paper(): Table II weights, eq. (5) without the spring, eq. (10) ungated."""
     paper = RewardConfig.paper()
-    assert (paper.w_manifold, paper.lambda_e, paper.w_phase, paper.w_eff) == (6.0, 10.0, 5.0, 0.1)
+    assert (paper.w_manifold, paper.lambda_e, paper.w_phase, paper.w_waste) == (6.0, 10.0, 5.0, 0.1)
     assert not (paper.manifold_spring_energy or paper.phase_stance_only or paper.phase_below_manifold_only)
     run_both(random_inputs(np.random.default_rng(11), 64), paper)
+
+
+def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
+    """Runs trained before the rename saved the wasted-power weight as w_eff (the committed models' config.json)."""
+    from hopnewton.config import from_jsonable, with_current_names
+    from hopnewton.env_config import EnvConfig
+
+    assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
+    saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
+    assert with_current_names(EnvConfig(), saved) == {"num_envs": 8, "reward": {"w_waste": 0.1}}

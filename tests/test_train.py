@@ -112,6 +112,7 @@ def test_same_seed_same_first_losses(first_run, tmp_path):
     [
         (["--task", "hop_sideways"], "available tasks: hop_forward"),
         (["env.reward.w_bogus=1"], "w_bogus"),
+        (["env.reward.w_eff=1"], "'w_eff' is now called 'w_waste'"),
         (["env.reward.w_phase=fast"], "env.reward.w_phase"),
         (["--num-envs", "0"], "--num-envs must be positive"),
         (["--resume", "/nonexistent/model_9.pt"], "checkpoint not found"),
@@ -248,14 +249,14 @@ def test_overrides_reach_nested_and_frozen_configs():
     root = {"env": env_cfg, "ppo": ppo_cfg}
     for item in (
         "env.reward.manifold_spring_energy=True",
-        "env.reward.w_eff=1",
+        "env.reward.w_waste=1",
         "env.motor.tau_s=0.03",
         "env.vx_cmd_range=(0.5,1.5)",
         "ppo.algorithm.schedule=fixed",
     ):
         apply_override(root, item)
     env_cfg = root["env"]
-    assert env_cfg.reward.manifold_spring_energy is True and env_cfg.reward.w_eff == 1.0
+    assert env_cfg.reward.manifold_spring_energy is True and env_cfg.reward.w_waste == 1.0
     assert env_cfg.motor.tau_s == 0.03 and env_cfg.vx_cmd_range == (0.5, 1.5)
     assert root["ppo"]["algorithm"]["schedule"] == "fixed"
     with pytest.raises(OverrideError, match="tau_s"):
@@ -267,8 +268,8 @@ def test_overrides_reach_nested_and_frozen_configs():
 def test_overrides_may_sit_between_options():
     from hopnewton.train import parse_args
 
-    args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_eff=0.3"])
-    assert args.overrides == ["ppo.save_interval=5", "env.reward.w_eff=0.3"] and args.run_name == "x"
+    args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_waste=0.3"])
+    assert args.overrides == ["ppo.save_interval=5", "env.reward.w_waste=0.3"] and args.run_name == "x"
 
 
 def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
