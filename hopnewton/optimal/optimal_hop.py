@@ -1,0 +1,202 @@
+"""``scripts/optimal_hop.py``: the power floor of one command (or of the command grid), its replay check and figure."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hopnewton import REPO_ROOT
+
+GRID_SPEEDS = (0.0, 0.5, 1.0, 1.5, 2.0)
+GRID_HEIGHTS = (0.35, 0.5, 0.65)
+DEFAULT_OUT = REPO_ROOT / "out" / "optimal"
+
+
+class OptimalError(ValueError):
+    """A user error: printed as one line, exit status 2."""
+
+
+@dataclass
+class OptimalArgs:
+    """What one ``scripts/optimal_hop.py`` call does."""
+
+    vx: float = 1.5
+    """Commanded mean forward speed [m/s]."""
+    z: float = 0.4
+    """Apex height of the body COM [m]."""
+    grid: bool = False
+    """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each speed warm-starts the next)."""
+    periods: tuple[int, ...] = (0, 2)
+    """Hop periods tried, in control steps (10 ms) added to the spring-mass estimate; the lowest floor is kept."""
+    iters: int = 80
+    """L-BFGS-B iterations per penalty stage."""
+    replay_hops: int = 3
+    """Hops of the open-loop MuJoCo replay."""
+    policy: str | None = None
+    """A checkpoint (or run folder) whose rollout at the command is drawn beside the optimal hop."""
+    out: Path = DEFAULT_OUT
+    """Output folder: floor.json and the figures."""
+    device: str = "cpu"
+
+
+def parse_args(argv: list[str] | None = None) -> OptimalArgs:
+    from hopnewton.cli import ArgumentParser
+
+    d = OptimalArgs()
+    p = ArgumentParser(prog="optimal_hop.py", description="The power floor of a periodic hop, by differentiating.")
+    p.add_argument("--vx", type=float, default=d.vx, help="mean forward speed [m/s] (default 1.5)")
+    p.add_argument("--z", type=float, default=d.z, help="apex height [m] (default 0.4)")
+    p.add_argument("--grid", action="store_true", help="v_x in {0,0.5,1,1.5,2} x z in {0.35,0.5,0.65}")
+    p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
+    p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
+    p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
+    p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
+    p.add_argument("--out", type=Path, default=d.out, help="output folder (default out/optimal)")
+    p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
+    a = p.parse_args(argv)
+    args = OptimalArgs(a.vx, a.z, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.device)
+    check_args(args)
+    return args
+
+
+def check_args(args: OptimalArgs) -> None:
+    if not (math.isfinite(args.vx) and 0.0 <= args.vx <= 3.0):
+        raise OptimalError(f"--vx must be in [0, 3] m/s, got {args.vx:g}")
+    if not (math.isfinite(args.z) and 0.25 <= args.z <= 1.0):
+        raise OptimalError(f"--z must be in [0.25, 1] m (the body stands at 0.13 m), got {args.z:g}")
+    if args.iters < 1 or args.replay_hops < 1:
+        raise OptimalError("--iters and --replay-hops must be at least 1")
+    if not args.periods or any(abs(k) > 20 for k in args.periods):
+        raise OptimalError("--periods takes offsets of at most 20 control steps")
+    if args.out.exists() and not args.out.is_dir():
+        raise OptimalError(f"--out {args.out} is a file")
+    if args.policy is not None and not Path(args.policy).exists():
+        raise OptimalError(f"--policy {args.policy} not found")
+
+
+def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=print) -> tuple:
+    """The lowest-power hop over the period offsets; returns (solution, tape readout)."""
+    from hopnewton.optimal.problem import SolveConfig, control_steps, initial_guess, passive_period_s, resample, solve
+    from hopnewton.optimal.tape import HopTape, TapeConfig
+
+    n0 = control_steps(passive_period_s(z, vx))
+    best = None
+    for k in args.periods:
+        n = n0 + k
+        tape = HopTape(n, z, vx, TapeConfig(device=args.device))
+        if warm is not None:
+            x0 = resample(warm.x, warm.n_ctrl, n)
+            x0[2 * n + 2] = vx
+        else:
+            x0 = initial_guess(n, z, vx)
+        log(f"v_x {vx:g} m/s, z {z:g} m, period {n * 0.01:.2f} s ({len(x0)} parameters)")
+        sol = solve(tape, x0, SolveConfig(max_iter=args.iters), log=log)
+        feasible = np.max(np.abs(sol.scaled_residual())) < 1.0
+        if best is None or (feasible, -sol.mean_power_w) > (best[2], -best[0].mean_power_w):
+            best = (sol, tape.readout(), feasible)
+        del tape
+    return best
+
+
+def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str | None = None, log=print) -> dict:
+    from hopnewton.optimal.figures import fig_optimal_hop
+    from hopnewton.optimal.replay import replay
+
+    t0 = time.perf_counter()
+    sol, tape_out, feasible = optimize_command(vx, z, args, warm, log)
+    rep = replay(sol, args.replay_hops, args.device)
+    first = rep["hops"][0]
+    record = sol.to_json()
+    record.update(
+        feasible=bool(feasible),
+        replay=rep["hops"],
+        replay_power_error=first["mean_power_w"] / sol.mean_power_w - 1.0,
+        runtime_s=time.perf_counter() - t0,
+    )
+    policy = None
+    if args.policy is not None:
+        policy = _policy_trace(args, vx, z, sol.period_s)
+        record["policy"] = {k: v for k, v in (policy or {}).items() if k == "mean_power_w"}
+    name = fig_name or f"optimal_hop_vx{vx:g}_z{z:g}.png"
+    title = (
+        f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
+        f"{first['mean_power_w']:.2f} W (MuJoCo replay)"
+    )
+    fig_optimal_hop(tape_out, rep, title, args.out / name, policy)
+    record["figure"] = name
+    log(
+        f"floor v_x {vx:g} m/s, z {z:g} m: {sol.mean_power_w:.3f} W over a {sol.period_s:.2f} s hop "
+        f"(worst residual {np.max(np.abs(sol.scaled_residual())):.2f} units{'' if feasible else ', NOT periodic'}); "
+        f"MuJoCo replay, hop 1: {first['mean_power_w']:.3f} W ({100 * record['replay_power_error']:+.1f} %), "
+        f"worst residual {first['max_scaled_residual']:.2f} units, fell {first['fell']}"
+    )
+    return record, sol
+
+
+def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict | None:
+    from hopnewton.eval_args import parse_args as eval_parse
+    from hopnewton.evaluate import evaluate
+    from hopnewton.optimal.figures import policy_hops
+
+    out = args.out / "policy_rollout"
+    eval_args = eval_parse(
+        ["--checkpoint", str(args.policy), "--num-envs", "1", "--duration", "6", "--vx", f"{vx:g}", "--z", f"{z:g}"]
+        + ["--device", args.device, "--no-figures", "--out", str(out)]
+    )
+    eval_args.overwrite = True
+    metrics = evaluate(eval_args)
+    trace = policy_hops(metrics["_trajectory"], 0, period_s, 1)
+    if trace is not None:
+        trace["mean_power_w"] = metrics["mean_power_w"]["mean"]
+    return trace
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hopnewton.cli import run_cli
+
+    def body() -> None:
+        import warp as wp
+
+        args = parse_args(argv)
+        wp.config.log_level = wp.LOG_WARNING
+        try:
+            wp.get_device(args.device)
+        except Exception as exc:  # Warp raises a bare RuntimeError for an unknown device
+            raise OptimalError(f"--device {args.device}: {exc}") from None
+        args.out.mkdir(parents=True, exist_ok=True)
+        if not args.grid:
+            record, _ = run_command(args.vx, args.z, args)
+            (args.out / f"optimal_hop_vx{args.vx:g}_z{args.z:g}.json").write_text(json.dumps(record, indent=1))
+            return
+        cells = []
+        for z in GRID_HEIGHTS:
+            warm = None
+            for vx in GRID_SPEEDS:
+                record, warm = run_command(vx, z, args, warm)
+                cells.append(record)
+                (args.out / "floor.json").write_text(json.dumps(floor_table(cells), indent=1))
+        print(f"wrote {args.out / 'floor.json'}")
+
+    return run_cli(body, (OptimalError,))
+
+
+def floor_table(cells: list[dict]) -> dict:
+    """The summary that ``evaluate.py`` reads (docs/optimal_floor.json): one row per command."""
+    rows = [
+        {
+            "vx_cmd_m_s": c["vx_cmd_m_s"],
+            "z_m": c["z_m"],
+            "floor_w": c["mean_power_w"],
+            "replay_w": c["replay"][0]["mean_power_w"],
+            "period_s": c["period_s"],
+            "feasible": c["feasible"],
+            "max_scaled_residual": c["max_scaled_residual"],
+        }
+        for c in cells
+    ]
+    return {"command": "python scripts/optimal_hop.py --grid", "cells": rows, "details": cells}
