@@ -2,9 +2,10 @@
 
 ``--max-iterations`` (or the task's budget) counts the whole training, so a run stopped by ``--time-limit-s`` is
 finished by resuming its last checkpoint with the same command plus ``--resume``. The continuation must have the
-checkpoint run's config (``config.json`` beside it; only the device may differ). Its ``record.json`` then describes
-the whole training (iterations, env-steps and wall-clock summed over the parts, each part's command in ``parts``)
-and its ``progress.csv`` holds the earlier parts' rows followed by this part's, on one wall-clock and env-step axis.
+checkpoint run's config (``config.json`` beside it; only where it runs, its folder name and its logger may differ).
+Its ``record.json`` then describes the whole training (iterations, env-steps and wall-clock summed over the parts,
+each part's command in ``parts``) and its ``progress.csv`` holds the earlier parts' rows followed by this part's,
+on one wall-clock and env-step axis.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from hopnewton.train_args import TrainError
 
 PART_KEYS = ("command", "commit", "device_name", "start_iteration", "iterations", "wall_clock_s")
 PART_KEYS += ("stopped_by_time_limit", "finished")
+CALL_KEYS = {"env.device", "ppo.run_name", "ppo.logger"}
+"""Config keys that may differ between the calls of one training: where it runs, its folder name, its logger."""
 NOTE_KEYS = ("killed", "reconstructed")
 """Kept with a part when its record has them: a call ended by its host (a timeout, a machine taken back) before it
 wrote its record, which was then written from its log."""
@@ -58,7 +61,7 @@ def continuation(checkpoint: str, start: int, config: dict, env_cfg) -> Continua
     if saved is not None:
         saved["env"] = with_current_names(env_cfg, saved.get("env"))
         for part in ("env", "ppo"):
-            diff = _first_difference(saved.get(part), config[part], part, ignore={"env.device"})
+            diff = _first_difference(saved.get(part), config[part], part, ignore=CALL_KEYS)
             if diff:
                 key, old, new = diff
                 raise TrainError(
