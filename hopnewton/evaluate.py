@@ -72,6 +72,7 @@ from hopnewton.metrics import (  # noqa: F401
     find_apexes,
     fmt_summary,
     pitch_and_rate,
+    power_floor,
     stance_steps,
     summarize,
     t975,
@@ -375,8 +376,12 @@ def summary_line(metrics: dict) -> str:
     n_envs = len(apex["per_env"])
     # an env with no apex (it hovers, or never came down) has none to average: say how many the apex numbers cover
     apex_envs = f", {apex['n']} of {n_envs} envs" if apex["n"] < n_envs else ""
+    command, p_mean = metrics.get("command", {}), metrics["mean_power_w"]["mean"]
+    floor = power_floor(command.get("vx"), command.get("z"))
+    floor_text = f", {p_mean / floor:.1f} x the floor {floor:.2f} W" if floor and p_mean is not None else ""
     return (
-        f"power {g('mean_power_w')} W (flight {g('mean_power_flight_w')}, stance {g('mean_power_stance_w')}) | "
+        f"power {g('mean_power_w')} W{floor_text} "
+        f"(flight {g('mean_power_flight_w')}, stance {g('mean_power_stance_w')}) | "
         f"v_x {g('vx_mean')} m/s (RMS err {g('vx_rms_error', 3)}) | z RMS err {g('z_rms_error', 3)} m | "
         f"apex {g('apex_height_mean', 3)} m (err {g('apex_height_error', 3)}{apex_envs}) | "
         f"hops {g('hop_frequency_hz')} Hz | "

@@ -4,10 +4,11 @@ with a 95 % confidence interval over envs (:func:`summarize`, :func:`compute_met
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from hopnewton import G
+from hopnewton import REPO_ROOT, G
 from hopnewton.rollout import Trajectory
 
 SCALAR_METRICS: tuple[str, ...] = (
@@ -208,3 +209,23 @@ def fmt_summary(summary: dict, digits: int) -> str:
     m = summary["mean"]
     half = (summary["ci95"][1] - summary["ci95"][0]) / 2
     return f"{m:.{digits}f} ± {half:.{digits}f}" if summary["n"] > 1 else f"{m:.{digits}f}"
+
+
+FLOOR_TABLE = REPO_ROOT / "docs" / "optimal_floor.json"
+"""The power floor of each command of the grid (``scripts/optimal_hop.py --grid``, docs/OPTIMAL.md)."""
+
+
+def power_floor(vx_cmd: float | None, z_tgt: float | None, path=FLOOR_TABLE) -> float | None:
+    """The optimized hop's mean electrical power [W] at this command, or None if the table has no periodic hop."""
+    import json
+
+    if vx_cmd is None or z_tgt is None:
+        return None
+    try:
+        cells = json.loads(Path(path).read_text())["cells"]
+    except (OSError, ValueError, KeyError):
+        return None
+    for c in cells:
+        if abs(c["vx_cmd_m_s"] - vx_cmd) < 1e-6 and abs(c["z_m"] - z_tgt) < 1e-6 and c["feasible"]:
+            return float(c["floor_w"])
+    return None

@@ -84,7 +84,7 @@ def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=prin
     from hopnewton.optimal.problem import SolveConfig, control_steps, initial_guess, passive_period_s, resample, solve
     from hopnewton.optimal.tape import HopTape, TapeConfig
 
-    n0 = control_steps(passive_period_s(z, vx))
+    n0 = control_steps(passive_period_s(z))
     best = None
     for k in args.periods:
         n = n0 + k

@@ -33,14 +33,21 @@ class SolveConfig:
     tape: TapeConfig = field(default_factory=TapeConfig)
 
 
-def passive_period_s(z_m: float, vx_m_s: float, touchdown_height_m: float = 0.13, stance_s: float = 0.10) -> float:
-    """A hop period to start from [s]: two ballistic falls from the apex to the touchdown height plus a stance.
+def passive_period_s(z_m: float, asset=None) -> float:
+    """A hop period to start from [s]: two ballistic falls from the apex to the touchdown height, plus the stance
+    of the body on the leg spring at that touchdown speed (``hopnewton.analytic.spring_mass_stance``).
 
-    0.13 m is the body height with the foot on the ground and the leg at rest; 0.10 s is about half the period of
-    the 89 g body on the 75 N/m leg spring. The forward speed does not change the ballistic time.
+    The touchdown height is the body's with the foot on the ground and the leg at rest (0.13 m); the forward speed
+    does not enter.
     """
-    del vx_m_s
-    return 2.0 * math.sqrt(2.0 * max(z_m - touchdown_height_m, 0.01) / G) + stance_s
+    from hopnewton import DEFAULT_ASSET
+    from hopnewton.analytic import spring_mass_stance
+    from hopnewton.model import read_asset
+
+    a = asset or read_asset(DEFAULT_ASSET)
+    v_td = math.sqrt(2.0 * G * max(z_m - a.leg_rest_length_m - a.foot_radius_m, 0.01))
+    stance = spring_mass_stance(a.body_mass_kg, a.leg_stiffness_n_m, a.leg_damping_ns_m, v_td)
+    return 2.0 * v_td / G + stance.duration_s
 
 
 def control_steps(period_s: float) -> int:

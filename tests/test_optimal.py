@@ -1,0 +1,144 @@
+"""The power-floor optimizer (hopnewton/optimal/): its motor step against the env's float64 reference, its tape
+gradient against finite differences through a touchdown, the MuJoCo replay of a toy optimization, and its CLI's
+one-line errors."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from hopnewton.motor import MotorConfig, motor_params, motor_substep_np
+from hopnewton.optimal.kernels import motor_step_kernel
+
+
+def test_motor_step_is_the_env_motor_model():
+    """s = sqrt(throttle) through motor_step_kernel == motor_substep_np at u = s^2, step by step (float32)."""
+    cfg = MotorConfig()
+    n_ctrl, steps = 3, 25
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0.0, 1.0, size=(2, n_ctrl)).astype(np.float32)
+    s[0, 1] = 0.0  # zero throttle: the square root the kernel avoids
+    params = wp.array(s.ravel(), dtype=float, device="cpu")
+    group = np.array([0, 1, 1, 0], np.int32)
+    groups = wp.array(group, dtype=wp.int32, device="cpu")
+    omega_np = np.full((1, 4), 900.0)
+    omega = [wp.array(omega_np.astype(np.float32), dtype=float, device="cpu")]
+    energy = wp.zeros(1, dtype=float, device="cpu")
+    energy_np = 0.0
+    for j in range(steps):
+        c = j // 10
+        nxt, thrust, p_elec = (wp.zeros((1, 4), dtype=float, device="cpu") for _ in range(3))
+        wp.launch(
+            motor_step_kernel,
+            4,
+            [params, n_ctrl, c, groups, motor_params(cfg), cfg.lag_alpha(1e-3), 1e-3],
+            [omega[-1], nxt, thrust, p_elec, energy],
+            device="cpu",
+        )
+        omega.append(nxt)
+        ref = motor_substep_np((s[group, c] ** 2)[None], omega_np, 1e-3, cfg)
+        omega_np = ref["omega"]
+        energy_np += float(ref["energy_j"][0])
+        np.testing.assert_allclose(nxt.numpy(), omega_np, rtol=1e-5)
+        np.testing.assert_allclose(thrust.numpy(), ref["thrust"], rtol=1e-4)
+        np.testing.assert_allclose(p_elec.numpy(), ref["p_elec"], rtol=1e-4)
+    np.testing.assert_allclose(energy.numpy()[0], energy_np, rtol=1e-4)
+
+
+def _check_gradient(n, z, vx, indices, mu, x):
+    from hopnewton.optimal.problem import gradient_check
+    from hopnewton.optimal.tape import HopTape
+
+    tape = HopTape(n, z, vx)
+    rows = gradient_check(tape, x, indices, mu=mu, step=4e-3)
+    for row in rows:
+        assert row["tape"] == pytest.approx(row["fd"], rel=0.02), row
+    return tape.readout()
+
+
+def test_tape_gradient_matches_finite_differences_in_flight():
+    """100 ms of pitching flight with unequal rotor pairs: every kind of coordinate (throttles, apex state)."""
+    n = 10
+    x = np.concatenate([np.full(n, 0.5), np.full(n, 0.35), [-0.15, 0.5, 0.5, 0.4, 0.3]])
+    out = _check_gradient(n, 0.4, 0.5, [1, 6, n + 3, 2 * n, 2 * n + 1, 2 * n + 2, 2 * n + 3], 3.0, x)
+    assert abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - x[2 * n]) > 0.2, "the body must pitch"
+
+
+def test_tape_gradient_matches_finite_differences_through_a_hop():
+    """A whole low hop (0.2 m apex, 0.3 m/s, leaning, unequal pairs): touchdown, a pitching stance, liftoff.
+
+    On the stance throttles and the apex speed, which leave the touchdown step alone. A coordinate that moves the
+    touchdown (a flight throttle, the apex pitch) makes the penalty contact's damper switch on one step earlier or
+    later, a jump of the discrete dynamics; central differences across it spread by 5-50 % (docs/OPTIMAL.md).
+    """
+    n = 36
+    x = np.concatenate([np.full(n, 0.45), np.full(n, 0.35), [-0.15, 0.1, 0.3, 0.4, 0.3]])
+    out = _check_gradient(n, 0.2, 0.3, [n // 2, n // 2 + 3, n + n // 2 + 2, 2 * n + 2], 0.3, x)
+    assert out["foot_height_m"].min() < 0.0 < out["foot_height_m"][-1], "the hop must touch down and lift off"
+    assert abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - x[2 * n]) > 0.05, "and pitch"
+
+
+def test_a_toy_optimized_hop_replays_in_mujoco():
+    """A low in-place hop, a few L-BFGS-B steps: the MuJoCo replay's power and periodicity agree with the tape's."""
+    from hopnewton.optimal.problem import (
+        RESIDUAL_SCALES,
+        SolveConfig,
+        control_steps,
+        initial_guess,
+        passive_period_s,
+        solve,
+    )
+    from hopnewton.optimal.replay import replay
+    from hopnewton.optimal.tape import HopTape
+
+    z = 0.25
+    n = control_steps(passive_period_s(z))
+    tape = HopTape(n, z, 0.0)
+    sol = solve(tape, initial_guess(n, z, 0.0), SolveConfig(penalties=(3.0, 30.0), max_iter=15))
+    rep = replay(sol, hops=1)
+    hop = rep["hops"][0]
+    assert sol.mean_power_w > 0.0
+    assert hop["mean_power_w"] == pytest.approx(sol.mean_power_w, rel=0.05)
+    assert not hop["fell"]
+    tape_res = sol.residual / RESIDUAL_SCALES
+    replay_res = np.array(list(hop["residual"].values())) / RESIDUAL_SCALES
+    # the replay's hop closes about as well as the optimized one: within 2 units of each residual's scale
+    assert np.max(np.abs(replay_res - tape_res)) < 2.0, (tape_res.round(2), replay_res.round(2))
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--vx", "-1"], "--vx must be in [0, 3]"),
+        (["--z", "0.1"], "--z must be in [0.25, 1]"),
+        (["--iters", "0"], "--iters and --replay-hops"),
+        (["--policy", "/nonexistent/model.pt"], "not found"),
+        (["--vx", "fast"], "invalid float value"),
+    ],
+)
+def test_bad_input_is_one_line(argv, message, capsys):
+    from hopnewton.optimal.optimal_hop import main
+
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse's own errors exit from parse_args
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert message in err and err.count("\n") == 1, err
+
+
+def test_floor_table_lookup(tmp_path):
+    """evaluate.py's ratio: the floor of a command in the table, None off the table or for an infeasible cell."""
+    import json
+
+    from hopnewton.metrics import power_floor
+
+    table = {"cells": [{"vx_cmd_m_s": 1.5, "z_m": 0.5, "floor_w": 0.8, "feasible": True}]}
+    table["cells"].append({"vx_cmd_m_s": 2.0, "z_m": 0.5, "floor_w": 0.9, "feasible": False})
+    path = tmp_path / "floor.json"
+    path.write_text(json.dumps(table))
+    assert power_floor(1.5, 0.5, path) == 0.8
+    assert power_floor(1.5, 0.4, path) is None
+    assert power_floor(2.0, 0.5, path) is None
+    assert power_floor(None, 0.5, path) is None
+    assert power_floor(1.5, 0.5, tmp_path / "missing.json") is None
