@@ -16,8 +16,8 @@ LAYERS = {
     4: ("config", "policy", "runner", "controllers"),  # the rsl-rl side and the baselines
     5: (  # the tools behind scripts/
         "train", "train_args", "export_policy", "evaluate", "eval_args", "rollout", "policies", "metrics",
-        "figures", "compare", "evaluate_grid", "curves", "render", "play", "export_usd", "report", "report_tables",
-        "reproduce", "resume", "benchmark", "sensitivity", "optimal", "fuzz",
+        "figures", "compare", "evaluate_grid", "curves", "render", "play", "export_usd", "export_usd_newton", "report",
+        "report_tables", "reproduce", "resume", "benchmark", "sensitivity", "optimal", "fuzz",
     ),
 }  # fmt: skip
 LAYER_OF = {name: layer for layer, names in LAYERS.items() for name in names}
