@@ -44,14 +44,14 @@ def test_motor_step_is_the_env_motor_model():
     np.testing.assert_allclose(energy.numpy()[0], energy_np, rtol=1e-4)
 
 
-def _check_gradient(n, z, vx, indices, mu, x):
+def _check_gradient(n, z, vx, indices, mu, x, rel, step):
     from hopnewton.optimal.problem import gradient_check
     from hopnewton.optimal.tape import HopTape
 
     tape = HopTape(n, z, vx)
-    rows = gradient_check(tape, x, indices, mu=mu, step=4e-3)
+    rows = gradient_check(tape, x, indices, mu=mu, step=step)
     for row in rows:
-        assert row["tape"] == pytest.approx(row["fd"], rel=0.02), row
+        assert row["tape"] == pytest.approx(row["fd"], rel=rel), row
     return tape.readout()
 
 
@@ -59,20 +59,21 @@ def test_tape_gradient_matches_finite_differences_in_flight():
     """100 ms of pitching flight with unequal rotor pairs: every kind of coordinate (throttles, apex state)."""
     n = 10
     x = np.concatenate([np.full(n, 0.5), np.full(n, 0.35), [-0.15, 0.5, 0.5, 0.4, 0.3]])
-    out = _check_gradient(n, 0.4, 0.5, [1, 6, n + 3, 2 * n, 2 * n + 1, 2 * n + 2, 2 * n + 3], 3.0, x)
+    out = _check_gradient(n, 0.4, 0.5, [1, 6, n + 3, 2 * n, 2 * n + 1, 2 * n + 2, 2 * n + 3], 3.0, x, 0.02, 4e-3)
     assert abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - x[2 * n]) > 0.2, "the body must pitch"
 
 
 def test_tape_gradient_matches_finite_differences_through_a_hop():
     """A whole low hop (0.2 m apex, 0.3 m/s, leaning, unequal pairs): touchdown, a pitching stance, liftoff.
 
-    On the stance throttles and the apex speed, which leave the touchdown step alone. A coordinate that moves the
-    touchdown (a flight throttle, the apex pitch) makes the penalty contact's damper switch on one step earlier or
-    later, a jump of the discrete dynamics; central differences across it spread by 5-50 % (docs/OPTIMAL.md).
+    A flight throttle, stance throttles of both pairs, the apex pitch and speed. 5 %: the loss has kinks (the
+    damper acts only while the foot approaches, friction saturates) and is float32; a back-pair stance throttle
+    is 4 % off, the others within 1 % (docs/OPTIMAL.md).
     """
     n = 36
     x = np.concatenate([np.full(n, 0.45), np.full(n, 0.35), [-0.15, 0.1, 0.3, 0.4, 0.3]])
-    out = _check_gradient(n, 0.2, 0.3, [n // 2, n // 2 + 3, n + n // 2 + 2, 2 * n + 2], 0.3, x)
+    indices = [1, n // 2, n // 2 + 3, n + n // 2 + 2, 2 * n, 2 * n + 2]
+    out = _check_gradient(n, 0.2, 0.3, indices, 0.3, x, 0.05, 1e-3)
     assert out["foot_height_m"].min() < 0.0 < out["foot_height_m"][-1], "the hop must touch down and lift off"
     assert abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - x[2 * n]) > 0.05, "and pitch"
 

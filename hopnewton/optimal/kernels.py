@@ -218,3 +218,48 @@ def restore_body_f_ext_kernel(
     force = -wp.spatial_top(shifted)
     x_com_s = wp.transform_get_translation(body_q_com[b]) - body_solve_origin[b]
     body_f_ext[b] = wp.spatial_vector(force, -wp.spatial_bottom(shifted) - wp.cross(x_com_s, force))
+
+
+@wp.kernel
+def foot_contact_kernel(
+    joint_q: wp.array[float],
+    joint_qd: wp.array[float],
+    leg_rest_m: float,
+    foot_radius_m: float,
+    ke: float,
+    kd: float,
+    kf: float,
+    mu: float,
+    ramp_m: float,
+    body_f: wp.array[wp.spatial_vector],
+):
+    """The foot sphere on the ground plane z = 0: Newton's penalty law with the damper faded in over ``ramp_m``.
+
+    Newton's ``eval_body_contact``: f_n = ke d + kd max(-v_n, 0), friction kf v_t capped at mu f_n. Its damper
+    switches on at full strength the step the foot first penetrates, a jump of up to kd v_td (23 N at 2.3 m/s) that
+    makes the hop's loss jump when a parameter moves the touchdown by one step. Here the damper grows as
+    kd min(d / ramp_m, 1): the same law beyond 1 mm of penetration, continuous at touchdown.
+    The foot pose comes from the joint coordinates (body pose, leg compression q: the foot centre sits at
+    (0, 0, -(L0 - q)) in the body frame), the wrench goes onto the foot (body 1) at its centre, world frame.
+    """
+    pos = wp.vec3(joint_q[0], joint_q[1], joint_q[2])
+    rot = wp.quat(joint_q[3], joint_q[4], joint_q[5], joint_q[6])
+    r_foot = wp.quat_rotate(rot, wp.vec3(0.0, 0.0, -(leg_rest_m - joint_q[7])))
+    v_body = wp.vec3(joint_qd[0], joint_qd[1], joint_qd[2])
+    omega = wp.vec3(joint_qd[3], joint_qd[4], joint_qd[5])
+    v_foot = v_body + wp.cross(omega, r_foot) + wp.quat_rotate(rot, wp.vec3(0.0, 0.0, joint_qd[6]))
+    d = foot_radius_m - (pos[2] + r_foot[2])  # penetration [m]
+    f = wp.vec3(0.0)
+    if d > 0.0:
+        r_c = wp.vec3(0.0, 0.0, -foot_radius_m)
+        v_c = v_foot + wp.cross(omega, r_c)
+        fade = wp.min(d / ramp_m, 1.0)
+        f_n = ke * d + kd * fade * wp.max(-v_c[2], 0.0)
+        v_t = wp.vec3(v_c[0], v_c[1], 0.0)
+        f_t = -kf * v_t
+        limit = mu * f_n
+        speed_sq = wp.dot(v_t, v_t)
+        if speed_sq * kf * kf > limit * limit:
+            f_t = -v_t * (limit / wp.sqrt(speed_sq))
+        f = wp.vec3(0.0, 0.0, f_n) + f_t
+        body_f[1] = wp.spatial_vector(f, wp.cross(r_c, f))

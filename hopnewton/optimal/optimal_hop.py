@@ -39,8 +39,15 @@ class OptimalArgs:
     """Hops of the open-loop MuJoCo replay."""
     policy: str | None = None
     """A checkpoint (or run folder) whose rollout at the command is drawn beside the optimal hop."""
-    out: Path = DEFAULT_OUT
-    """Output folder: floor.json and the figures."""
+    out: Path | None = None
+    """Output folder (JSON and figures); default a new out/optimal/<time>/."""
+    overwrite: bool = False
+    """Write into a non-empty --out."""
+    floor_json: Path | None = None
+    """With --grid: also write the floor table here (docs/optimal_floor.json is the one evaluate.py reads)."""
+    ramp: float = 0.5
+    """A single command above this speed is reached by a continuation 0, ramp, 2 ramp, ... m/s, each hop
+    warm-starting the next (a cold start at 1.5 m/s finds no periodic hop)."""
     device: str = "cpu"
 
 
@@ -56,10 +63,16 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
     p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
-    p.add_argument("--out", type=Path, default=d.out, help="output folder (default out/optimal)")
+    p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
+    p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
+    p.add_argument("--floor-json", type=Path, help="with --grid: also write the floor table here")
+    p.add_argument("--ramp", type=float, default=d.ramp, help="speed step of the continuation [m/s] (default 0.5)")
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
-    args = OptimalArgs(a.vx, a.z, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.device)
+    args = OptimalArgs(
+        a.vx, a.z, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.overwrite, a.floor_json,
+        a.ramp, a.device,
+    )  # fmt: skip
     check_args(args)
     return args
 
@@ -73,15 +86,17 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError("--iters and --replay-hops must be at least 1")
     if not args.periods or any(abs(k) > 20 for k in args.periods):
         raise OptimalError("--periods takes offsets of at most 20 control steps")
-    if args.out.exists() and not args.out.is_dir():
-        raise OptimalError(f"--out {args.out} is a file")
+    if not (math.isfinite(args.ramp) and args.ramp > 0.0):
+        raise OptimalError(f"--ramp must be a positive speed step, got {args.ramp:g}")
+    if args.floor_json is not None and not args.grid:
+        raise OptimalError("--floor-json needs --grid")
     if args.policy is not None and not Path(args.policy).exists():
         raise OptimalError(f"--policy {args.policy} not found")
 
 
 def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=print) -> tuple:
     """The lowest-power hop over the period offsets; returns (solution, tape readout)."""
-    from hopnewton.optimal.problem import SolveConfig, control_steps, initial_guess, passive_period_s, resample, solve
+    from hopnewton.optimal.problem import SolveConfig, control_steps, initial_guess, passive_period_s, solve, warm_start
     from hopnewton.optimal.tape import HopTape, TapeConfig
 
     n0 = control_steps(passive_period_s(z))
@@ -90,8 +105,7 @@ def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=prin
         n = n0 + k
         tape = HopTape(n, z, vx, TapeConfig(device=args.device))
         if warm is not None:
-            x0 = resample(warm.x, warm.n_ctrl, n)
-            x0[2 * n + 2] = vx
+            x0 = warm_start(warm.x, warm.n_ctrl, warm.vx_cmd_m_s, n, vx)
         else:
             x0 = initial_guess(n, z, vx)
         log(f"v_x {vx:g} m/s, z {z:g} m, period {n * 0.01:.2f} s ({len(x0)} parameters)")
@@ -168,10 +182,23 @@ def main(argv: list[str] | None = None) -> int:
             wp.get_device(args.device)
         except Exception as exc:  # Warp raises a bare RuntimeError for an unknown device
             raise OptimalError(f"--device {args.device}: {exc}") from None
+        from hopnewton.outputs import OutputError, check_output_dir, check_output_file, fresh_dir
+
+        try:
+            args.out = check_output_dir(args.out, args.overwrite) if args.out else fresh_dir(DEFAULT_OUT)
+            if args.floor_json is not None:
+                check_output_file(args.floor_json, overwrite=True, flag="--floor-json")
+        except OutputError as exc:
+            raise OptimalError(str(exc)) from None
         args.out.mkdir(parents=True, exist_ok=True)
         if not args.grid:
-            record, _ = run_command(args.vx, args.z, args)
-            (args.out / f"optimal_hop_vx{args.vx:g}_z{args.z:g}.json").write_text(json.dumps(record, indent=1))
+            warm = None
+            for vx in ramp_speeds(args.vx, args.ramp)[:-1]:
+                _, warm = run_command(vx, args.z, args, warm, fig_name=f"ramp_vx{vx:g}_z{args.z:g}.png")
+            record, _ = run_command(args.vx, args.z, args, warm)
+            path = args.out / f"optimal_hop_vx{args.vx:g}_z{args.z:g}.json"
+            path.write_text(json.dumps(record, indent=1))
+            print(f"wrote {path} and {args.out / record['figure']}")
             return
         cells = []
         for z in GRID_HEIGHTS:
@@ -179,10 +206,19 @@ def main(argv: list[str] | None = None) -> int:
             for vx in GRID_SPEEDS:
                 record, warm = run_command(vx, z, args, warm)
                 cells.append(record)
-                (args.out / "floor.json").write_text(json.dumps(floor_table(cells), indent=1))
-        print(f"wrote {args.out / 'floor.json'}")
+                table = json.dumps(floor_table(cells), indent=1)
+                (args.out / "floor.json").write_text(table)
+                if args.floor_json is not None:
+                    args.floor_json.write_text(table)
+        print(f"wrote {args.out / 'floor.json'}" + (f" and {args.floor_json}" if args.floor_json else ""))
 
     return run_cli(body, (OptimalError,))
+
+
+def ramp_speeds(vx: float, step: float) -> list[float]:
+    """0, step, 2 step, ... up to and ending at vx: the continuation that reaches a fast hop from hopping in place."""
+    n = max(0, math.ceil(vx / step - 1e-9))
+    return [round(vx * k / n, 6) for k in range(n + 1)] if n else [vx]
 
 
 def floor_table(cells: list[dict]) -> dict:
@@ -199,4 +235,5 @@ def floor_table(cells: list[dict]) -> dict:
         }
         for c in cells
     ]
-    return {"command": "python scripts/optimal_hop.py --grid", "cells": rows, "details": cells}
+    command = "python scripts/optimal_hop.py --grid --out out/optimal/grid --floor-json docs/optimal_floor.json"
+    return {"command": command, "cells": rows, "details": cells}

@@ -54,15 +54,35 @@ def control_steps(period_s: float) -> int:
     return max(4, int(round(period_s / (CONTROL_MS * MOTOR_DT_S))))
 
 
-def initial_guess(n_ctrl: int, z_m: float, vx_m_s: float, leg_m: float = 0.12) -> np.ndarray:
-    """Optimizer units: a stance thrust pulse on both rotor pairs, leaning back by the neutral-point angle."""
+def neutral_lean_rad(vx_m_s: float, stance_s: float = 0.118, leg_m: float = 0.13) -> float:
+    """Apex pitch that puts the foot at Raibert's neutral point, v_x T_stance / 2 ahead of the body at touchdown.
+
+    Negative: the leg points forward and down when the body pitches back. Capped at 0.6 rad.
+    """
+    return -math.asin(min(0.6, vx_m_s * stance_s / (2.0 * leg_m)))
+
+
+def initial_guess(n_ctrl: int, z_m: float, vx_m_s: float) -> np.ndarray:
+    """Optimizer units: a stance thrust pulse on both rotor pairs, leaning back to the neutral point."""
     s = np.full((2, n_ctrl), 0.05)
     t = (np.arange(n_ctrl) + 0.5) / n_ctrl
     stance = np.abs(t - 0.5) < 0.1
     s[:, stance] = 0.45
-    lean = -math.asin(min(0.6, vx_m_s * 0.1 / (2.0 * leg_m)))
-    state = np.array([lean, 0.0, vx_m_s, 0.1, 0.1]) / STATE_SCALES
+    state = np.array([neutral_lean_rad(vx_m_s), 0.0, vx_m_s, 0.1, 0.1]) / STATE_SCALES
     return np.concatenate([s.ravel(), state])
+
+
+def warm_start(x: np.ndarray, n_from: int, vx_from: float, n_to: int, vx_to: float) -> np.ndarray:
+    """A solution at (n_from, vx_from) as the start at (n_to, vx_to): throttles resampled in phase, apex speed set,
+    apex pitch and pitch rate scaled with the neutral-point lean."""
+    x0 = resample(x, n_from, n_to)
+    lean_from, lean_to = neutral_lean_rad(vx_from), neutral_lean_rad(vx_to)
+    if abs(lean_from) > 1e-6:
+        x0[2 * n_to : 2 * n_to + 2] *= lean_to / lean_from
+    else:
+        x0[2 * n_to : 2 * n_to + 2] = [lean_to / STATE_SCALES[0], 0.0]
+    x0[2 * n_to + 2] = vx_to / STATE_SCALES[2]
+    return x0
 
 
 def resample(x: np.ndarray, n_from: int, n_to: int) -> np.ndarray:
@@ -164,7 +184,10 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
         worst = float(np.max(np.abs(out["residual"] / RESIDUAL_SCALES)))
         history.append({"mu": mu, "loss": float(res.fun), "mean_power_w": p_mean, "max_scaled_residual": worst})
         if log is not None:
-            log(f"  mu {mu:g}: loss {res.fun:.4f}, power {p_mean:.3f} W, worst residual {worst:.2f} units")
+            log(
+                f"  mu {mu:g}: loss {res.fun:.4f}, power {p_mean:.3f} W, worst residual {worst:.2f} units "
+                f"({res.nit} iterations, {res.message})"
+            )
     return HopSolution(
         vx_cmd_m_s=tape.vx_cmd_m_s,
         z_m=tape.z0_m,

@@ -16,11 +16,12 @@ import numpy as np
 import warp as wp
 
 from hopnewton import DEFAULT_ASSET
-from hopnewton.model import FOOT_COLLIDER_PATH, build_model, read_asset
+from hopnewton.model import build_model, read_asset
 from hopnewton.motor import MotorConfig, motor_params
 from hopnewton.optimal.kernels import (
     N_RESIDUALS,
     N_STATE,
+    foot_contact_kernel,
     init_state_kernel,
     loss_kernel,
     motor_step_kernel,
@@ -44,10 +45,14 @@ class TapeConfig:
     """Penalty stiffness [N/m]: MuJoCo's solref (0.002 s, 1) on the 10 g foot, k = m / 0.002^2."""
     contact_kd_ns_m: float = 10.0
     """Penalty damping [N s/m]: the same solref's damping ratio 1, kd = 2 sqrt(ke m)."""
-    contact_kf_ns_m: float = 10.0
-    """Viscous friction slope [N s/m] below the Coulomb limit (Newton's default 1000 is unstable here)."""
+    contact_kf_ns_m: float = 40.0
+    """Viscous friction slope [N s/m] below the Coulomb limit. At 10 the foot creeps 12 mm forward through a leaning
+    stance where MuJoCo's stays within 1 mm (the body then pitches twice as far); at 40 it creeps 1.7 mm. At 100 the
+    forward pass is fine but the backward pass diverges (the sticking foot's adjoint)."""
     friction: float = 0.8
     """Coulomb coefficient of the foot-ground pair (the foot's material, which MuJoCo uses by its priority)."""
+    damper_ramp_m: float = 1.0e-3
+    """Penetration over which the contact damper fades in (``foot_contact_kernel``): continuous at touchdown."""
     max_tilt_rad: float = 1.0
     """The env's tilt termination (EnvConfig.max_tilt_rad), a soft path penalty here."""
     min_height_m: float = 0.025
@@ -61,7 +66,7 @@ class TapeConfig:
     def validate(self) -> None:
         if not (isinstance(self.substeps_per_ms, int) and self.substeps_per_ms >= 1):
             raise ValueError(f"substeps_per_ms must be a positive integer, got {self.substeps_per_ms!r}")
-        for name in ("contact_ke_n_m", "contact_kd_ns_m", "friction", "max_tilt_rad", "min_height_m"):
+        for name in ("contact_ke_n_m", "contact_kd_ns_m", "friction", "damper_ramp_m", "max_tilt_rad", "min_height_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
@@ -115,22 +120,11 @@ class HopTape:
         self.z0_m, self.vx_cmd_m_s = float(z0_m), float(vx_cmd_m_s)
         self.device = dev = wp.get_device(cfg.device)
         self.asset = asset = read_asset(cfg.asset)
-        model = build_model(asset, 1, str(dev), requires_grad=True)
-        n_shapes = model.shape_count
-        for name, value in (("ke", cfg.contact_ke_n_m), ("kd", cfg.contact_kd_ns_m), ("kf", cfg.contact_kf_ns_m)):
-            getattr(model, f"shape_material_{name}").assign(np.full(n_shapes, value, np.float32))
-        model.shape_material_mu.assign(np.full(n_shapes, cfg.friction, np.float32))
-        self.model = model
-        foot = list(model.shape_label).index(FOOT_COLLIDER_PATH)
-        ground = int(np.flatnonzero(model.shape_body.numpy() == -1)[0])
-        pairs = wp.array(np.array([[ground, foot]], np.int32), dtype=wp.vec2i, device=dev)
-        # only the foot meets the ground: a hop whose frame touches it has fallen (the path penalty's low body)
-        self.pipeline = newton.CollisionPipeline(
-            model, broad_phase="explicit", shape_pairs_filtered=pairs, requires_grad=True
-        )
+        # the ground contact is foot_contact_kernel's (only the foot meets the ground: a hop whose frame touches
+        # it has fallen, the path penalty's low body), so Newton's collision pipeline is not needed
+        self.model = model = build_model(asset, 1, str(dev), requires_grad=True)
         self.solver = _step_buffer_solver(model, self.n_steps)
         self.states = [model.state(requires_grad=True) for _ in range(self.n_steps + 1)]
-        self.contacts = [self.pipeline.contacts() for _ in range(self.n_steps)]
         self.control = model.control()
 
         def zeros(shape, dtype=float, grad=True):
@@ -152,6 +146,10 @@ class HopTape:
         self.rotor_spin = wp.array(asset.rotor_spin.astype(np.float32), dtype=float, device=dev)
         self._motor = motor_params(self.motor)
         self._alpha = self.motor.lag_alpha(MOTOR_DT_S)
+        self._contact = (
+            asset.leg_rest_length_m, asset.foot_radius_m, cfg.contact_ke_n_m, cfg.contact_kd_ns_m,
+            cfg.contact_kf_ns_m, cfg.friction, cfg.damper_ramp_m,
+        )  # fmt: skip
         self._newton = newton
         self._graph = None
         self._record()
@@ -183,8 +181,10 @@ class HopTape:
             )
             for _ in range(cfg.substeps_per_ms):
                 s_in, s_out = self.states[i], self.states[i + 1]
-                self.pipeline.collide(s_in, self.contacts[i])
                 s_in.clear_forces()
+                wp.launch(
+                    foot_contact_kernel, 1, [s_in.joint_q, s_in.joint_qd, *self._contact], [s_in.body_f], device=dev
+                )
                 wp.launch(
                     rotor_wrench_kernel,
                     1,
@@ -193,7 +193,7 @@ class HopTape:
                     device=dev,
                 )
                 self.solver.use_step(i)
-                self.solver.step(s_in, s_out, self.control, self.contacts[i], cfg.dt_s)
+                self.solver.step(s_in, s_out, self.control, None, cfg.dt_s)
                 self.tape.record_func(backward=self._restore_f_ext(s_out), arrays=[])
                 i += 1
             wp.launch(
