@@ -44,23 +44,29 @@ def test_motor_step_is_the_env_motor_model():
     np.testing.assert_allclose(energy.numpy()[0], energy_np, rtol=1e-4)
 
 
-def _check_gradient(n, z, vx, indices, mu, x, rel, step):
+def _check_gradient(case: int, rel: float, step: float) -> dict:
+    """One of hopnewton.optimal.checks.GRADIENT_CASES (the table of docs/OPTIMAL.md): tape against central FD."""
+    from hopnewton.optimal.checks import GRADIENT_CASES
     from hopnewton.optimal.problem import gradient_check
     from hopnewton.optimal.tape import HopTape
 
+    _, n, z, vx, (front, back), state, indices, mu = GRADIENT_CASES[case]
     tape = HopTape(n, z, vx)
-    rows = gradient_check(tape, x, indices, mu=mu, step=step)
-    for row in rows:
+    x = np.concatenate([np.full(n, front), np.full(n, back), state])
+    for row in gradient_check(tape, x, indices, mu=mu, step=step):
         assert row["tape"] == pytest.approx(row["fd"], rel=rel), row
-    return tape.readout()
+    out = tape.readout()
+    out["pitch_change"] = abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - state[0])
+    return out
 
 
 def test_tape_gradient_matches_finite_differences_in_flight():
-    """100 ms of pitching flight with unequal rotor pairs: every kind of coordinate (throttles, apex state)."""
-    n = 10
-    x = np.concatenate([np.full(n, 0.5), np.full(n, 0.35), [-0.15, 0.5, 0.5, 0.4, 0.3]])
-    out = _check_gradient(n, 0.4, 0.5, [1, 6, n + 3, 2 * n, 2 * n + 1, 2 * n + 2, 2 * n + 3], 3.0, x, 0.02, 4e-3)
-    assert abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - x[2 * n]) > 0.2, "the body must pitch"
+    """100 ms of pitching flight with unequal rotor pairs: every kind of coordinate (throttles, apex state).
+
+    At step 4e-3: at 1e-3 float32 round-off moves the differences of two coordinates by 3-4 % (docs/OPTIMAL.md).
+    """
+    out = _check_gradient(0, rel=0.02, step=4e-3)
+    assert out["pitch_change"] > 0.2, "the body must pitch"
 
 
 def test_tape_gradient_matches_finite_differences_through_a_hop():
@@ -70,12 +76,9 @@ def test_tape_gradient_matches_finite_differences_through_a_hop():
     damper acts only while the foot approaches, friction saturates) and is float32; a back-pair stance throttle
     is 4 % off, the others within 1 % (docs/OPTIMAL.md).
     """
-    n = 36
-    x = np.concatenate([np.full(n, 0.45), np.full(n, 0.35), [-0.15, 0.1, 0.3, 0.4, 0.3]])
-    indices = [1, n // 2, n // 2 + 3, n + n // 2 + 2, 2 * n, 2 * n + 2]
-    out = _check_gradient(n, 0.2, 0.3, indices, 0.3, x, 0.05, 1e-3)
+    out = _check_gradient(1, rel=0.05, step=1e-3)
     assert out["foot_height_m"].min() < 0.0 < out["foot_height_m"][-1], "the hop must touch down and lift off"
-    assert abs(2.0 * np.arcsin(out["joint_q"][-1][4]) - x[2 * n]) > 0.05, "and pitch"
+    assert out["pitch_change"] > 0.05, "and pitch"
 
 
 def test_a_toy_optimized_hop_replays_in_mujoco():

@@ -10,14 +10,13 @@ import numpy as np
 from hopnewton.metrics import euler_zyx, find_apexes
 
 
-def policy_hops(traj, env: int, period_s: float, hops: int) -> dict | None:
-    """The last ``hops`` x ``period_s`` of a policy's Trajectory, from an apex, as 1-D traces (control-step rate)."""
+def policy_hops(traj, env: int, period_s: float, hops: int) -> dict:
+    """The last ``hops`` x ``period_s`` of a policy's Trajectory, from an apex (or, if it has none, the end), as 1-D
+    traces at the control rate."""
     times, _ = find_apexes(traj, env)
     t = traj.t
-    if not times:
-        return None
     start = [a for a in times if a + hops * period_s <= t[-1]]
-    t0 = start[-1] if start else times[0]
+    t0 = start[-1] if start else t[-1] - hops * period_s
     k = (t >= t0 - 1e-9) & (t <= t0 + hops * period_s + 1e-9)
     kk = k[1:]  # step quantities (thrust, power) have one row fewer
     return {

@@ -29,6 +29,8 @@ class OptimalArgs:
     """Commanded mean forward speed [m/s]."""
     z: float = 0.4
     """Apex height of the body COM [m]."""
+    check: bool = False
+    """Print the gradient check and the unpowered-drop comparison (hopnewton.optimal.checks) and exit."""
     grid: bool = False
     """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each speed warm-starts the next)."""
     periods: tuple[int, ...] = (0, 2)
@@ -59,6 +61,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--vx", type=float, default=d.vx, help="mean forward speed [m/s] (default 1.5)")
     p.add_argument("--z", type=float, default=d.z, help="apex height [m] (default 0.4)")
     p.add_argument("--grid", action="store_true", help="v_x in {0,0.5,1,1.5,2} x z in {0.35,0.5,0.65}")
+    p.add_argument("--check", action="store_true", help="print the gradient and contact checks and exit")
     p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
     p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
     p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
@@ -70,8 +73,8 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
     args = OptimalArgs(
-        a.vx, a.z, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.overwrite, a.floor_json,
-        a.ramp, a.device,
+        a.vx, a.z, a.check, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.overwrite,
+        a.floor_json, a.ramp, a.device,
     )  # fmt: skip
     check_args(args)
     return args
@@ -135,7 +138,7 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     policy = None
     if args.policy is not None:
         policy = _policy_trace(args, vx, z, sol.period_s)
-        record["policy"] = {k: v for k, v in (policy or {}).items() if k == "mean_power_w"}
+        record["policy"] = {"path": str(args.policy), "mean_power_w": policy["mean_power_w"]}
     name = fig_name or f"optimal_hop_vx{vx:g}_z{z:g}.png"
     title = (
         f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
@@ -152,7 +155,7 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     return record, sol
 
 
-def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict | None:
+def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict:
     from hopnewton.eval_args import parse_args as eval_parse
     from hopnewton.evaluate import evaluate
     from hopnewton.optimal.figures import policy_hops
@@ -165,8 +168,7 @@ def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> di
     eval_args.overwrite = True
     metrics = evaluate(eval_args)
     trace = policy_hops(metrics["_trajectory"], 0, period_s, 1)
-    if trace is not None:
-        trace["mean_power_w"] = metrics["mean_power_w"]["mean"]
+    trace["mean_power_w"] = metrics["mean_power_w"]["mean"]
     return trace
 
 
@@ -182,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
             wp.get_device(args.device)
         except Exception as exc:  # Warp raises a bare RuntimeError for an unknown device
             raise OptimalError(f"--device {args.device}: {exc}") from None
+        if args.check:
+            from hopnewton.optimal.checks import print_checks
+
+            print_checks(args.device)
+            return
         from hopnewton.outputs import OutputError, check_output_dir, check_output_file, fresh_dir
 
         try:
