@@ -31,13 +31,16 @@ def policy_hops(traj, env: int, period_s: float, hops: int) -> dict:
 
 
 def fig_optimal_hop(tape_out: dict, replay_out: dict, title: str, path: Path, policy: dict | None = None) -> Path:
-    """Five panels against time; ``tape_out`` from HopTape.readout, ``replay_out`` from replay.replay."""
+    """Five panels against time, over one period; ``tape_out`` from HopTape.readout, ``replay_out`` from replay.replay
+    (its first hop; the open-loop replay drifts off in the later ones, which the JSON reports)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(5, 1, figsize=(6.4, 7.6), sharex=True)
+    first = replay_out["t_s"] <= tape_out["t_s"][-1] + 1e-9
+    replay_out = {k: v[first] for k, v in replay_out.items() if isinstance(v, np.ndarray)}
     q, qd = tape_out["joint_q"], tape_out["joint_qd"]
     t_tape = tape_out["t_s"]
     pitch_tape = euler_zyx(q[:, [3, 4, 5, 6]])[1]

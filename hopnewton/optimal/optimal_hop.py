@@ -31,6 +31,8 @@ class OptimalArgs:
     """Apex height of the body COM [m]."""
     check: bool = False
     """Print the gradient check and the unpowered-drop comparison (hopnewton.optimal.checks) and exit."""
+    replot: Path | None = None
+    """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy)."""
     grid: bool = False
     """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each speed warm-starts the next)."""
     periods: tuple[int, ...] = (0, 2)
@@ -62,6 +64,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--z", type=float, default=d.z, help="apex height [m] (default 0.4)")
     p.add_argument("--grid", action="store_true", help="v_x in {0,0.5,1,1.5,2} x z in {0.35,0.5,0.65}")
     p.add_argument("--check", action="store_true", help="print the gradient and contact checks and exit")
+    p.add_argument("--replot", type=Path, metavar="JSON", help="redraw the figure of a hop JSON this script wrote")
     p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
     p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
     p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
@@ -73,7 +76,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
     args = OptimalArgs(
-        a.vx, a.z, a.check, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.overwrite,
+        a.vx, a.z, a.check, a.replot, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.overwrite,
         a.floor_json, a.ramp, a.device,
     )  # fmt: skip
     check_args(args)
@@ -93,6 +96,8 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--ramp must be a positive speed step, got {args.ramp:g}")
     if args.floor_json is not None and not args.grid:
         raise OptimalError("--floor-json needs --grid")
+    if args.replot is not None and not args.replot.is_file():
+        raise OptimalError(f"--replot {args.replot} not found")
     if args.policy is not None and not Path(args.policy).exists():
         raise OptimalError(f"--policy {args.policy} not found")
 
@@ -155,6 +160,32 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     return record, sol
 
 
+def replot(args: OptimalArgs) -> Path:
+    """The figure of a hop JSON (one command's, or a cell of a grid's floor.json details) from its solution vector."""
+    from hopnewton.optimal.figures import fig_optimal_hop
+    from hopnewton.optimal.problem import HopSolution, to_params, weights
+    from hopnewton.optimal.replay import replay
+    from hopnewton.optimal.tape import HopTape, TapeConfig
+
+    try:
+        rec = json.loads(args.replot.read_text())
+        n, vx, z, x = rec["n_ctrl"], rec["vx_cmd_m_s"], rec["z_m"], np.array(rec["x"], np.float64)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise OptimalError(f"--replot {args.replot}: not a hop JSON of this script ({exc})") from None
+    tape = HopTape(n, z, vx, TapeConfig(device=args.device))
+    loss, _ = tape.evaluate(to_params(x, n), weights(1.0))
+    out = tape.readout()
+    sol = HopSolution(vx, z, n, x, out["energy_j"] / tape.period_s, out["residual"], out["penalty"], loss, 1, 0.0)
+    rep = replay(sol, 1, args.device)
+    policy = _policy_trace(args, vx, z, sol.period_s) if args.policy is not None else None
+    label = f", policy {policy['mean_power_w']:.2f} W" if policy is not None else ""
+    title = (
+        f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
+        f"{rep['hops'][0]['mean_power_w']:.2f} W (MuJoCo replay){label}"
+    )
+    return fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy)
+
+
 def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict:
     from hopnewton.eval_args import parse_args as eval_parse
     from hopnewton.evaluate import evaluate
@@ -198,13 +229,16 @@ def main(argv: list[str] | None = None) -> int:
         except OutputError as exc:
             raise OptimalError(str(exc)) from None
         args.out.mkdir(parents=True, exist_ok=True)
+        if args.replot is not None:
+            print(f"wrote {replot(args)}")
+            return
         if not args.grid:
             warm = None
             for vx in ramp_speeds(args.vx, args.ramp)[:-1]:
                 _, warm = run_command(vx, args.z, args, warm, fig_name=f"ramp_vx{vx:g}_z{args.z:g}.png")
             record, _ = run_command(args.vx, args.z, args, warm)
             path = args.out / f"optimal_hop_vx{args.vx:g}_z{args.z:g}.json"
-            path.write_text(json.dumps(record, indent=1))
+            path.write_text(json.dumps(record, indent=1, default=_jsonable))
             print(f"wrote {path} and {args.out / record['figure']}")
             return
         cells = []
@@ -213,13 +247,20 @@ def main(argv: list[str] | None = None) -> int:
             for vx in GRID_SPEEDS:
                 record, warm = run_command(vx, z, args, warm)
                 cells.append(record)
-                table = json.dumps(floor_table(cells), indent=1)
+                table = json.dumps(floor_table(cells), indent=1, default=_jsonable)
                 (args.out / "floor.json").write_text(table)
                 if args.floor_json is not None:
                     args.floor_json.write_text(table)
         print(f"wrote {args.out / 'floor.json'}" + (f" and {args.floor_json}" if args.floor_json else ""))
 
     return run_cli(body, (OptimalError,))
+
+
+def _jsonable(value):
+    """NumPy scalars and arrays as plain JSON values."""
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serializable")
 
 
 def ramp_speeds(vx: float, step: float) -> list[float]:

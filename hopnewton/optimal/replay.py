@@ -105,7 +105,7 @@ def replay(solution: HopSolution, hops: int = 3, device: str = "cpu", motor: Mot
                 trace["thrust_n"].append(float(sim.rotor_thrust_n.numpy().sum()))
                 trace["p_elec_w"].append(float(sums[1].numpy().sum()))
                 z_max = max(z_max, float(trace["pos_w"][-1][2]))
-                fell = fell or _fell(trace["quat_w"][-1], trace["pos_w"][-1][2])
+                fell = fell or _fell(trace["quat_w"][-1], float(trace["pos_w"][-1][2]))
         end = snapshot()
         residual = hop_residual(*start, *end, period, solution.vx_cmd_m_s, solution.z_m)
         per_hop.append(
@@ -128,4 +128,4 @@ def replay(solution: HopSolution, hops: int = 3, device: str = "cpu", motor: Mot
 def _fell(quat_xyzw: np.ndarray, z_m: float, max_tilt_rad: float = 1.0, min_height_m: float = 0.025) -> bool:
     """The env's failure terminations (EnvConfig.max_tilt_rad, min_body_height_m) at one state."""
     r_zz = 1.0 - 2.0 * (float(quat_xyzw[0]) ** 2 + float(quat_xyzw[1]) ** 2)
-    return r_zz < math.cos(max_tilt_rad) or z_m < min_height_m
+    return bool(r_zz < math.cos(max_tilt_rad) or z_m < min_height_m)
