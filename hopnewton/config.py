@@ -102,11 +102,13 @@ def to_jsonable(obj: Any) -> Any:
 
 def with_current_names(default: Any, value: Any) -> Any:
     """The JSON ``value`` of a config saved as ``default``'s type, with renamed fields under their current names
-    (a dataclass's ``RENAMED_FIELDS``); nothing else changes."""
+    (a dataclass's ``RENAMED_FIELDS``) and fields added since at the value that trained before they existed (its
+    ``ADDED_FIELDS``); nothing else changes."""
     if not (dataclasses.is_dataclass(default) and isinstance(value, dict)):
         return value
     renamed = getattr(default, "RENAMED_FIELDS", {})
     value = {renamed.get(k, k): v for k, v in value.items()}
+    value = {**getattr(default, "ADDED_FIELDS", {}), **value}  # a field added since: the value that trained then
     sub = {f.name: getattr(default, f.name) for f in dataclasses.fields(default)}
     return {k: with_current_names(sub[k], v) if k in sub else v for k, v in value.items()}
 

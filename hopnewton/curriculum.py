@@ -22,11 +22,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from typing import ClassVar
 
 
 @dataclass
 class CommandCurriculum:
     """When and how far to widen the forward-speed command range (``EnvConfig.curriculum``)."""
+
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {"min_hop_hz": 0.0}
+    """{field: the value that trains as before the field existed}: a saved config without the field has it."""
 
     enabled: bool = False
     """Off by default: the committed models were trained without it, and on one H100 it did not yet make a
@@ -51,7 +55,12 @@ class CommandCurriculum:
     """... and its mean |v_x - v_x_cmd| at most this [m/s] ..."""
     min_contact_fraction: float = 0.08
     """... and its foot is on the ground in at least this fraction of its steps (hop_in_place: 0.14; the flying
-    hop_forward policy of the committed run without a curriculum: 0.05)."""
+    hop_forward policy of the committed run without a curriculum: 0.05) ..."""
+    min_hop_hz: float = 1.0
+    """... and it touches down at least this often per top-band env-second [Hz]: without this test the H200 run of
+    docs/runs/gpu_recipe_h200/ was promoted to 1.25 m/s at a training contact fraction of 0.09-0.10 while flying,
+    0.16-0.73 hops/s at 1-1.5 m/s (it hops at 1.1-1.9 Hz at 0-0.5 m/s). Runs made before this field existed were
+    promoted without it (``ADDED_FIELDS``) ..."""
     max_falls_per_s: float = 0.05
     """... and all envs together end in a failure at most this often per env-second (one per 20 s; a policy that has
     not learned to stay up falls within 1-3 s, 0.3-1 per env-second; the committed hop_in_place policy falls about
@@ -98,12 +107,13 @@ class CurriculumTracker:
         self.bound.fill_(initial_bound(cfg, vx_range))
         # settled top-band steps, their summed |v_x error| and v_x error, their steps in contact; all env-steps and
         # their failures
-        self._stats = torch.zeros(6, dtype=torch.float64, device=bound.device)
+        self._stats = torch.zeros(7, dtype=torch.float64, device=bound.device)
+        self._prev_contact = None  # each env's foot contact of the previous step (touchdowns: 0 -> 1)
         self._steps = 0
         self.promotions = 0
         self.judged: dict[str, float] = {}
-        """What the last decision saw: the top band's mean |v_x error|, v_x error and contact fraction, and the falls
-        per env-second."""
+        """What the last decision saw: the top band's mean |v_x error|, v_x error, contact fraction and touchdowns per
+        env-second, and the falls per env-second."""
 
     @property
     def vx_cmd_max(self) -> float:
@@ -125,12 +135,16 @@ class CurriculumTracker:
         self._stats[3] += (bandf * (contact != 0).to(torch.float64)).sum()
         self._stats[4] += float(v_x.shape[0])
         self._stats[5] += (terminated != 0).to(torch.float64).sum()
+        down = contact != 0
+        if self._prev_contact is not None:
+            self._stats[6] += (bandf * (down & ~self._prev_contact).to(torch.float64)).sum()
+        self._prev_contact = down & ~done  # a reset env starts in flight
         self._steps += 1
         if self._steps % self.cfg.check_every_steps == 0:
             self._decide()
 
     def _decide(self) -> None:
-        samples, err, bias, contact, env_steps, falls = (float(v) for v in self._stats.cpu())
+        samples, err, bias, contact, env_steps, falls, touchdowns = (float(v) for v in self._stats.cpu())
         if samples < self.cfg.min_samples:
             return
         self._stats.zero_()
@@ -140,12 +154,14 @@ class CurriculumTracker:
             "vx_bias": bias / samples,
             "contact_fraction": contact / samples,
             "falls_per_s": falls / (env_steps * self.control_dt),
+            "hop_hz": touchdowns / (samples * self.control_dt),
         }
         ok = (
             abs(self.judged["vx_bias"]) <= cfg.max_vx_bias
             and self.judged["vx_error"] <= cfg.max_vx_error
             and self.judged["contact_fraction"] >= cfg.min_contact_fraction
             and self.judged["falls_per_s"] <= cfg.max_falls_per_s
+            and self.judged["hop_hz"] >= cfg.min_hop_hz
         )
         if ok and self.vx_cmd_max < self.hi:
             self.bound.fill_(min(self.vx_cmd_max + cfg.step_vx, self.hi))

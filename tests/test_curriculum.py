@@ -54,6 +54,36 @@ def test_holds_a_policy_that_misses_a_criterion(kw):
     assert t.vx_cmd_max == pytest.approx(0.25) and t.promotions == 0
 
 
+def test_holds_a_policy_that_flies_with_its_foot_down_now_and_then():
+    """10 % of the steps in contact, as in the H200 run's training, but in one 0.3 s contact every 3 s (0.33 Hz);
+    the same fraction in 0.1 s contacts every second (1 Hz) hops."""
+
+    def feed(t, period, down):
+        v_cmd = torch.full((N,), t.vx_cmd_max)
+        for k in range(3000):
+            contact = torch.full((N,), int(k % period < down), dtype=torch.int32)
+            zero = torch.zeros(N, dtype=torch.int32)
+            t.update(v_cmd, v_cmd, contact, zero, zero.bool(), torch.full((N,), 200, dtype=torch.int32))
+
+    flyer, hopper = (
+        _tracker(min_samples=300 * N, check_every_steps=300),
+        _tracker(min_samples=300 * N, check_every_steps=300),
+    )
+    feed(flyer, 300, 30)
+    feed(hopper, 100, 10)
+    assert flyer.vx_cmd_max == pytest.approx(0.25) and flyer.judged["hop_hz"] == pytest.approx(1 / 3, rel=0.02)
+    assert flyer.judged["contact_fraction"] == pytest.approx(0.1)
+    assert hopper.promotions >= 1 and hopper.judged["hop_hz"] == pytest.approx(1.0, rel=0.02)
+
+
+def test_a_run_saved_before_the_hop_test_continues_without_it():
+    from hopnewton.config import from_jsonable
+
+    saved = {"enabled": True, "start_vx": 0.25}  # a config.json of a run made before min_hop_hz existed
+    assert from_jsonable(CommandCurriculum(), saved).min_hop_hz == 0.0
+    assert CommandCurriculum().min_hop_hz == 1.0
+
+
 def test_judges_only_the_settled_top_band():
     t = _tracker()
     _feed(t, 40, vx_error=0.0, cmd=0.05)  # perfect, but below the top half of the last step
