@@ -46,7 +46,8 @@ with (run_dir / "progress.csv").open("w", newline="") as f:
     w.writerows(rows)
 record = {
     "command": command, "task": cfg["task"], "seed": cfg["ppo"]["seed"], "commit": commit,
-    "device": cfg["env"]["device"], "device_name": device_name, "num_envs": cfg["env"]["num_envs"], "max_iterations": total, "start_iteration": 0,
+    "device": cfg["env"]["device"], "device_name": device_name, "num_envs": cfg["env"]["num_envs"],
+    "max_iterations": total, "start_iteration": 0,
     "iterations": last, "stopped_by_time_limit": False, "killed": True, "env_steps": last * samples,
     "wall_clock_s": rows[-1]["wall_s"], "finished": finished,
     "reconstructed": f"written afterwards from the call's log ({Path(log).name}): the call was killed by its timeout "
