@@ -108,7 +108,8 @@ def with_current_names(default: Any, value: Any) -> Any:
         return value
     renamed = getattr(default, "RENAMED_FIELDS", {})
     value = {renamed.get(k, k): v for k, v in value.items()}
-    value = {**getattr(default, "ADDED_FIELDS", {}), **value}  # a field added since: the value that trained then
+    added = {k: to_jsonable(v) for k, v in getattr(default, "ADDED_FIELDS", {}).items()}
+    value = {**added, **value}  # a field added since the config was saved: the value that trained then
     sub = {f.name: getattr(default, f.name) for f in dataclasses.fields(default)}
     return {k: with_current_names(sub[k], v) if k in sub else v for k, v in value.items()}
 

@@ -7,6 +7,7 @@ import dataclasses
 import math
 import numbers
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from hopnewton.curriculum import CommandCurriculum
 from hopnewton.motor import MotorConfig
@@ -73,6 +74,10 @@ class RandomizationConfig:
 @dataclass
 class EnvConfig:
     """Everything that defines the hopping task except PPO."""
+
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {"curriculum": CommandCurriculum(enabled=False)}
+    """{field: the value that trains as before the field existed}: a saved config (config.json) without the field
+    had it (``hopnewton.config.with_current_names``)."""
 
     num_envs: int = 64
     device: str = "cpu"

@@ -8,7 +8,6 @@ import pytest
 import tasks
 from hopnewton import REPO_ROOT
 from hopnewton.config import to_jsonable, with_current_names
-from hopnewton.curriculum import CommandCurriculum
 from hopnewton.train import build_configs, parse_args
 
 MODELS = REPO_ROOT / "models"
@@ -21,22 +20,12 @@ def _model_dir(task: str) -> Path:
     return d
 
 
-# EnvConfig fields added after the committed models were trained, each with the value that trains exactly as the
-# code did before the field existed. A saved config without the field was trained with that value, so it is
-# compared with it: once a default differs from it, the committed models no longer match and must be retrained.
-ADDED_ENV_FIELDS = {"curriculum": to_jsonable(CommandCurriculum(enabled=False))}
-
-
 def _without_asset_path(env: dict) -> dict:
     """The asset is recorded relative to the project (older runs: an absolute path of the checkout that trained);
     compare its file name."""
     env = json.loads(json.dumps(env))
     env["sim"]["asset"] = Path(env["sim"]["asset"]).name
     return env
-
-
-def _with_added_fields(env: dict) -> dict:
-    return {**ADDED_ENV_FIELDS, **env}
 
 
 @pytest.mark.parametrize("task", tasks.TASKS)
@@ -50,7 +39,9 @@ def test_committed_model_config_equals_task_defaults(task):
     assert saved["task"] == task and saved.get("init_from") is None
     assert (saved["resume"] is None) == (len(parts) == 1)  # a continuation is only ever of the same training
     assert saved["max_iterations"] == tasks.budget(task).max_iterations
-    saved_env = with_current_names(env_cfg, _with_added_fields(saved["env"]))  # w_eff was renamed w_waste
+    # a field renamed since (w_eff -> w_waste) under its new name, one added since (EnvConfig.ADDED_FIELDS) at the
+    # value that trained then: once a default differs from that, the committed models must be retrained
+    saved_env = with_current_names(env_cfg, saved["env"])
     assert _without_asset_path(saved_env) == _without_asset_path(to_jsonable(env_cfg))
     assert saved["ppo"] == to_jsonable(ppo_cfg)
     assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]

@@ -315,4 +315,6 @@ def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
 
     assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
     saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
-    assert with_current_names(EnvConfig(), saved) == {"num_envs": 8, "reward": {"w_waste": 0.1}}
+    got = with_current_names(EnvConfig(), saved)
+    assert got["num_envs"] == 8 and got["reward"] == {"w_waste": 0.1}
+    assert got["curriculum"]["enabled"] is False  # added since: what a config without it trained with
