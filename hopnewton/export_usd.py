@@ -183,11 +183,7 @@ def write_stage(
 
     for i in range(n):
         env_path = f"/World/Env_{i}"
-        env_x = UsdGeom.Xform.Define(stage, env_path)
-        env_x.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*frames.env_offset[i]))
-        eprim = env_x.GetPrim()
-        eprim.CreateAttribute("hopnewton:vxCmd", Sdf.ValueTypeNames.Double, custom=True).Set(float(traj.v_x_cmd[0, i]))
-        eprim.CreateAttribute("hopnewton:zTgt", Sdf.ValueTypeNames.Double, custom=True).Set(float(traj.z_tgt[0, i]))
+        write_env(stage, env_path, frames, traj, i)
         UsdGeom.Xform.Define(stage, f"{env_path}/Hopper")
         for name, src, pos, quat in (
             ("body", BODY_PATH, frames.body_pos, frames.body_quat_xyzw),
@@ -209,6 +205,17 @@ def write_stage(
                     layer.SetTimeSample(o_path, float(f), Gf.Quatf(w, x, y, z))
         write_trail(stage, f"{env_path}/Trail", frames, i)
     layer.Save()
+
+
+def write_env(stage, env_path: str, frames: SampledFrames, traj: Trajectory, env: int) -> None:
+    """Env ``env``'s Xform at its side-by-side offset, with its commands as ``hopnewton:*`` attributes."""
+    from pxr import Gf, Sdf, UsdGeom
+
+    prim = UsdGeom.Xform.Define(stage, env_path)
+    prim.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*frames.env_offset[env]))
+    prim = prim.GetPrim()
+    prim.CreateAttribute("hopnewton:vxCmd", Sdf.ValueTypeNames.Double, custom=True).Set(float(traj.v_x_cmd[0, env]))
+    prim.CreateAttribute("hopnewton:zTgt", Sdf.ValueTypeNames.Double, custom=True).Set(float(traj.z_tgt[0, env]))
 
 
 def write_trail(stage, prim_path: str, frames: SampledFrames, env: int) -> None:

@@ -43,7 +43,7 @@ from newton.viewer import ViewerUSD
 
 from hopnewton import DEFAULT_ASSET
 from hopnewton.evaluate import Trajectory
-from hopnewton.export_usd import SampledFrames, write_info, write_trail
+from hopnewton.export_usd import SampledFrames, write_env, write_info, write_trail
 
 
 class HopperViewerUSD(ViewerUSD):
@@ -98,7 +98,7 @@ def write_stage_newton(
     Returns ``frames`` with ``env_offset`` set to Newton's world offsets (what the stage shows; the still uses it).
     """
     import warp as wp
-    from pxr import Gf, Sdf, UsdGeom
+    from pxr import UsdGeom
 
     from hopnewton.model import build_model, read_asset
 
@@ -125,11 +125,7 @@ def write_stage_newton(
     envs = UsdGeom.Scope.Define(stage, viewer.root.GetPath().AppendChild("envs")).GetPath()
     for i in range(n):
         env_path = f"{envs}/Env_{i}"
-        env = UsdGeom.Xform.Define(stage, env_path)
-        env.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*frames.env_offset[i]))
-        eprim = env.GetPrim()
-        eprim.CreateAttribute("hopnewton:vxCmd", Sdf.ValueTypeNames.Double, custom=True).Set(float(traj.v_x_cmd[0, i]))
-        eprim.CreateAttribute("hopnewton:zTgt", Sdf.ValueTypeNames.Double, custom=True).Set(float(traj.z_tgt[0, i]))
+        write_env(stage, env_path, frames, traj, i)
         write_trail(stage, f"{env_path}/Trail", frames, i)
     viewer.close()
     return frames
