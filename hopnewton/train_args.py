@@ -4,11 +4,12 @@ re-exports them."""
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
@@ -22,41 +23,52 @@ class TrainError(RuntimeError):
 
 @dataclass
 class TrainArgs:
-    task: str
-    num_envs: int | None
-    device: str | None
-    max_iterations: int | None
-    seed: int
-    run_name: str
-    resume: str | None
-    logger: str
-    log_root: Path
-    overrides: list[str]
+    """``scripts/train.py``'s options: each default is here, and the parser below fills only what was given."""
+
+    task: str = "hop_forward"
+    num_envs: int | None = None
+    """None: the task's budget (4096 on CUDA, 64 on a CPU)."""
+    device: str | None = None
+    """None: CUDA when available."""
+    max_iterations: int | None = None
+    """PPO iterations of the whole training (a --resume continues to it); None: the task's budget."""
+    seed: int = 0
+    run_name: str = "run"
+    resume: str | None = None
+    logger: str = "tensorboard"
+    log_root: Path = REPO_ROOT / "logs"
+    overrides: list[str] = field(default_factory=list)
     time_limit_s: float | None = None
     ppo_preset: str = "task"
     reward_preset: str = "task"
     argv: tuple[str, ...] = ()
+    """The command line as given (record.json)."""
     final_eval: bool = True
     init_from: str | None = None
     from_scratch: bool = False
 
 
 def parse_args(argv: list[str] | None = None) -> TrainArgs:
+    d = TrainArgs
     p = ArgumentParser(
         description="Train a hopping policy with rsl-rl PPO.",
         epilog="Trailing key=value pairs override config fields, e.g. env.reward.w_phase=0 "
         "ppo.algorithm.learning_rate=3e-4 (see config.json of a run for every key).",
+        argument_default=argparse.SUPPRESS,
     )
-    p.add_argument("--task", default="hop_forward", help="task name (see tasks/__init__.py)")
-    p.add_argument("--num-envs", type=int, default=None, help="default: the task's budget (4096 on CUDA, 64 on CPU)")
-    p.add_argument("--device", default=None, help="cpu or cuda:K (default: CUDA when available)")
-    p.add_argument("--max-iterations", type=int, default=None, help="PPO iterations (default: the task's budget)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--run-name", default="run")
-    p.add_argument("--resume", default=None, help="checkpoint (model_*.pt) to continue from")
+    p.add_argument("--task", help=f"task name (see tasks/__init__.py; default {d.task})")
+    p.add_argument("--num-envs", type=int, help="default: the task's budget (4096 on CUDA, 64 on CPU)")
+    p.add_argument("--device", help="cpu or cuda:K (default: CUDA when available)")
+    p.add_argument(
+        "--max-iterations",
+        type=int,
+        help="PPO iterations of the whole training, which --resume continues to (default: the task's budget)",
+    )
+    p.add_argument("--seed", type=int, help=f"default {d.seed}")
+    p.add_argument("--run-name", help=f"suffix of the run folder (default {d.run_name})")
+    p.add_argument("--resume", help="continue the training of this checkpoint (model_*.pt) to its budget")
     p.add_argument(
         "--init-from",
-        default=None,
         metavar="CKPT",
         help="start from this checkpoint's actor and critic weights (normalizers included) with a fresh optimizer "
         "and iteration 0, e.g. a committed models/<task>/model_*.pt (excludes --resume)",
@@ -67,23 +79,19 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         help="on a CPU, start from random weights instead of the task's committed starting policy (tasks/: "
         "cpu_init_from); a GPU run always starts from scratch",
     )
-    p.add_argument("--logger", choices=("tensorboard", "wandb"), default="tensorboard")
-    p.add_argument("--log-root", type=Path, default=REPO_ROOT / "logs")
-    p.add_argument(
-        "--time-limit-s", type=float, default=None, help="stop (save, export) after the iteration that crosses this"
-    )
+    p.add_argument("--logger", choices=("tensorboard", "wandb"), help=f"default {d.logger}")
+    p.add_argument("--log-root", type=Path, help="where the run folders go (default: logs/)")
+    p.add_argument("--time-limit-s", type=float, help="stop (save, export) after the iteration that crosses this")
     p.add_argument(
         "--ppo-preset",
         choices=("task", "paper"),
-        default="task",
-        help="task: the task's PPO config (GPU-scale default); paper: Table II mapped onto rsl-rl (tasks/ppo.py)",
+        help="task (default): the task's PPO config (GPU scale); paper: Table II mapped onto rsl-rl (tasks/ppo.py)",
     )
     p.add_argument(
         "--reward-preset",
         choices=("task", "paper"),
-        default="task",
-        help="task: the task's reward (the recipe); paper: the paper's reward as written (RewardConfig.paper), "
-        "with the task's ablation applied on top",
+        help="task (default): the task's reward (the recipe); paper: the paper's reward as written "
+        "(RewardConfig.paper), with the task's ablation applied on top",
     )
     p.add_argument(
         "--no-final-eval",
@@ -92,26 +100,8 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         help="skip the short evaluation of the final policy and its summary line",
     )
     p.add_argument("overrides", nargs="*", metavar="key=value")
-    a = p.parse_intermixed_args(argv)
-    return TrainArgs(
-        a.task,
-        a.num_envs,
-        a.device,
-        a.max_iterations,
-        a.seed,
-        a.run_name,
-        a.resume,
-        a.logger,
-        a.log_root,
-        a.overrides,
-        a.time_limit_s,
-        a.ppo_preset,
-        a.reward_preset,
-        tuple(argv if argv is not None else sys.argv[1:]),
-        a.final_eval,
-        a.init_from,
-        a.from_scratch,
-    )
+    given = vars(p.parse_intermixed_args(argv))
+    return TrainArgs(**given, argv=tuple(argv if argv is not None else sys.argv[1:]))
 
 
 def default_device() -> str:
