@@ -15,6 +15,7 @@ it all without the bulky trajectories. The repository itself (``docs/RESULTS.md`
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shutil
@@ -191,15 +192,21 @@ def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
 
 @dataclass
 class ReproduceArgs:
-    out: Path
-    device: str | None
-    tasks: tuple[str, ...]
-    quick: bool
-    update_repo: bool
-    seed: int
-    time_limit_s: float | None
-    report_only: bool
-    resume: bool
+    """``scripts/reproduce.py``'s options: each default is here, and the parser fills only what was given."""
+
+    out: Path | None = None
+    """None: a new out/reproduce/<time>/ (``parse_args`` names it)."""
+    device: str | None = None
+    """None: CUDA when available (--quick: cpu)."""
+    tasks: tuple[str, ...] = ()
+    """(): every task of tasks.TASKS."""
+    quick: bool = False
+    update_repo: bool = False
+    seed: int = 0
+    time_limit_s: float | None = None
+    report_only: bool = False
+    resume: bool = False
+    """--continue."""
     argv: tuple[str, ...] = ()
 
 
@@ -208,20 +215,19 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
 
     p = ArgumentParser(
         description="Train every task side by side with its defaults, evaluate each, write RESULTS.md.",
+        argument_default=argparse.SUPPRESS,
     )
-    p.add_argument("--out", type=Path, default=None, help="output directory (default out/reproduce/<time>)")
-    p.add_argument("--device", default=None, help="cpu or cuda:K (default: CUDA when available; --quick: cpu)")
-    p.add_argument("--tasks", nargs="+", default=list(tasks.TASKS), metavar="TASK", help="default: every task")
+    p.add_argument("--out", type=Path, help="output directory (default out/reproduce/<time>)")
+    p.add_argument("--device", help="cpu or cuda:K (default: CUDA when available; --quick: cpu)")
+    p.add_argument("--tasks", nargs="+", metavar="TASK", help="default: every task")
     p.add_argument("--quick", action="store_true", help="the same pipeline at toy size on the CPU (a smoke test)")
     p.add_argument(
         "--update-repo",
         action="store_true",
         help="also write docs/RESULTS.md, docs/figures/results/ and models/<task>/ of this checkout",
     )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--time-limit-s", type=float, default=None, help="a guard passed to every training (not part of the recipe)"
-    )
+    p.add_argument("--seed", type=int, help="default 0")
+    p.add_argument("--time-limit-s", type=float, help="a guard passed to every training (not part of the recipe)")
     p.add_argument("--report-only", action="store_true", help="redo the report from the finished workers in --out")
     p.add_argument(
         "--continue",
@@ -231,7 +237,8 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
         "(a training stopped by --time-limit-s continues from its last checkpoint; one that was killed starts "
         "again)",
     )
-    a = p.parse_args(argv)
+    a = ReproduceArgs(**vars(p.parse_args(argv)))
+    a.tasks = tuple(a.tasks or tasks.TASKS)
     unknown = [t for t in a.tasks if t not in tasks.TASKS]
     if unknown:
         raise ReproduceError(f"unknown task(s) {', '.join(unknown)}; available: {', '.join(tasks.TASKS)}")
@@ -248,11 +255,9 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
         raise ReproduceError(f"{out} exists and is not empty: pick another --out (or --continue it)")
     if (a.report_only or a.resume) and not (out / "tasks").is_dir():
         raise ReproduceError(f"{out} holds no workers of a reproduce run (no tasks/ folder)")
-    device = a.device or ("cpu" if a.quick else None)
-    argv = tuple(sys.argv[1:] if argv is None else argv)
-    return ReproduceArgs(
-        out, device, tuple(a.tasks), a.quick, a.update_repo, a.seed, a.time_limit_s, a.report_only, a.resume, argv
-    )
+    a.out, a.device = out, a.device or ("cpu" if a.quick else None)
+    a.argv = tuple(sys.argv[1:] if argv is None else argv)
+    return a
 
 
 def run_workers(args: ReproduceArgs, device: str) -> dict[str, int]:
