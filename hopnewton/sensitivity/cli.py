@@ -54,10 +54,14 @@ class SensitivityArgs:
 
 
 def parse_args(argv: list[str] | None = None) -> SensitivityArgs:
-    d = SensitivityArgs()
-    p = _Parser(description="Impact sensitivity J_xi = d qdot+/d(kd, m_b) of the hopper and parameter identification.")
+    """The command line as ``SensitivityArgs``: its defaults are the dataclass's; the parser fills what was given."""
+    d = SensitivityArgs
+    p = _Parser(
+        description="Impact sensitivity J_xi = d qdot+/d(kd, m_b) of the hopper and parameter identification.",
+        argument_default=argparse.SUPPRESS,
+    )
     p.add_argument("--quick", action="store_true", help="small sweep and one identification seed (< 1 min)")
-    p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
+    p.add_argument("--device", help=f"Warp device (default {d.device})")
     p.add_argument("--stiffness", type=float, nargs="+", help="leg stiffnesses [N/m] (overrides the preset)")
     p.add_argument("--velocity", type=float, nargs="+", help="touchdown speeds [m/s] (overrides the preset)")
     p.add_argument("--seeds", type=int, nargs="+", help="identification noise seeds (overrides the preset)")
@@ -65,15 +69,14 @@ def parse_args(argv: list[str] | None = None) -> SensitivityArgs:
     p.add_argument("--fig-dir", type=Path, help="figure folder (default: figures/ in that same new folder)")
     p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown tables of a results JSON and exit")
     p.add_argument("--overwrite", action="store_true", help="replace the JSON and figures if they exist")
-    a = p.parse_args(argv)
-    from hopnewton.outputs import fresh_dir
+    given = vars(p.parse_args(argv))
+    if not {"json", "fig_dir"} <= given.keys():  # one new run folder for what was not given
+        from hopnewton.outputs import fresh_dir
 
-    run_dir = fresh_dir(DEFAULT_OUT) if a.json is None or a.fig_dir is None else None
-    json_path = a.json if a.json is not None else run_dir / "sensitivity.json"
-    fig_dir = a.fig_dir if a.fig_dir is not None else run_dir / "figures"
-    return SensitivityArgs(
-        a.quick, a.device, a.stiffness, a.velocity, a.seeds, json_path, fig_dir, a.tables, a.overwrite
-    )
+        run_dir = fresh_dir(DEFAULT_OUT)
+        given.setdefault("json", run_dir / "sensitivity.json")
+        given.setdefault("fig_dir", run_dir / "figures")
+    return SensitivityArgs(**given)
 
 
 def check_outputs(args: SensitivityArgs) -> None:
