@@ -63,9 +63,9 @@ def _check_gradient(case: int, rel: float, step: float) -> dict:
 def test_tape_gradient_matches_finite_differences_in_flight():
     """100 ms of pitching flight with unequal rotor pairs: every kind of coordinate (throttles, apex state).
 
-    At step 4e-3: at 1e-3 float32 round-off moves the differences of two coordinates by 3-4 % (docs/OPTIMAL.md).
+    At step 1e-2 (the flight is smooth): at 1e-3 float32 round-off moves the differences by up to 4 % (docs/OPTIMAL.md).
     """
-    out = _check_gradient(0, rel=0.02, step=4e-3)
+    out = _check_gradient(0, rel=0.02, step=1e-2)
     assert out["pitch_change"] > 0.2, "the body must pitch"
 
 

@@ -1,9 +1,10 @@
 """``scripts/optimal_hop.py --check``: the evidence behind docs/OPTIMAL.md's gradient and contact statements.
 
-1. The tape gradient against central finite differences (steps 1e-3 and 4e-3) on the two test configurations
+1. The tape gradient against central finite differences (steps 1e-3 and 1e-2) on the two test configurations
    (tests/test_optimal.py): 100 ms of pitching flight, and a whole low hop with touchdown, stance and liftoff.
-2. Unpowered drops, differentiable rollout against the MuJoCo replay: vertical from 0.4 m, and leaning back
-   0.2 rad at 0.5 m/s (the foot lands ahead of the body, the hop bounces back).
+2. Unpowered drops, differentiable rollout against the MuJoCo replay: vertical from 0.4, 0.55 and 0.65 m (from
+   0.55 m on the body hits the leg's end-stop), and from 0.4 m leaning back 0.2 rad at 0.5 m/s (the foot lands
+   ahead of the body, the hop bounces back).
 """
 
 from __future__ import annotations
@@ -28,21 +29,27 @@ def gradient_table(device: str = "cpu") -> list[dict]:
         tape = HopTape(n, z, vx, TapeConfig(device=device))
         x = np.concatenate([np.full(n, front), np.full(n, back), state])
         fine = gradient_check(tape, x, indices, mu=mu, step=1e-3)
-        coarse = gradient_check(tape, x, indices, mu=mu, step=4e-3)
+        coarse = gradient_check(tape, x, indices, mu=mu, step=1e-2)
         for a, b in zip(fine, coarse, strict=True):
             rows.append({"case": name, **a, "fd_coarse": b["fd"]})
     return rows
 
 
 def drop_table(device: str = "cpu") -> list[dict]:
-    """Zero throttle from an apex at 0.4 m: the two simulators' heights, pitch and foot position after the bounce."""
+    """Zero throttle from an apex: the two simulators' rebound apex, and x and pitch at the end."""
     rows = []
-    for name, vx, pitch, n in (("vertical", 0.0, 0.0, 60), ("leaning 0.2 rad, 0.5 m/s", 0.5, -0.2, 45)):
-        tape = HopTape(n, 0.4, vx, TapeConfig(device=device))
+    cases = (
+        ("vertical from 0.4 m", 0.4, 0.0, 0.0, 60),
+        ("vertical from 0.55 m", 0.55, 0.0, 0.0, 70),
+        ("vertical from 0.65 m", 0.65, 0.0, 0.0, 75),
+        ("from 0.4 m, leaning 0.2 rad, 0.5 m/s", 0.4, 0.5, -0.2, 45),
+    )
+    for name, z, vx, pitch, n in cases:
+        tape = HopTape(n, z, vx, TapeConfig(device=device))
         x = np.concatenate([np.zeros(2 * n), [pitch, 0.0, vx, 0.0, 0.0]])
         loss, _ = tape.evaluate(to_params(x, n), weights(1.0))
         out = tape.readout()
-        sol = HopSolution(vx, 0.4, n, x, 0.0, out["residual"], 0.0, loss, 1, 0.0)
+        sol = HopSolution(vx, z, n, x, 0.0, out["residual"], 0.0, loss, 1, 0.0)
         rep = replay(sol, hops=1, device=device)
         q = out["joint_q"]
         k = len(q) - 1  # the end of the rollout, t = n x 10 ms
@@ -50,8 +57,8 @@ def drop_table(device: str = "cpu") -> list[dict]:
             {
                 "case": name,
                 "t_s": k * 1e-3,
-                "rebound_apex_tape_m": float(q[300:, 2].max()),
-                "rebound_apex_mujoco_m": float(rep["pos_w"][299:, 2].max()),
+                "rebound_apex_tape_m": float(q[int(np.argmin(q[:, 2])) :, 2].max()),
+                "rebound_apex_mujoco_m": float(rep["pos_w"][int(np.argmin(rep["pos_w"][:, 2])) :, 2].max()),
                 "x_tape_m": float(q[k, 0]),
                 "x_mujoco_m": float(rep["pos_w"][k - 1, 0]),
                 "pitch_tape_rad": float(euler_zyx(q[k, 3:7])[1]),
@@ -62,14 +69,14 @@ def drop_table(device: str = "cpu") -> list[dict]:
 
 
 def print_checks(device: str = "cpu") -> None:
-    print("| case | coordinate | tape | FD (step 1e-3) | FD (step 4e-3) | tape / FD(1e-3) - 1 |")
-    print("|---|---|---|---|---|---|")
+    print("| case | coordinate | tape | FD (step 1e-3) | FD (step 1e-2) | tape / FD(1e-3) - 1 | tape / FD(1e-2) - 1 |")
+    print("|---|---|---|---|---|---|---|")
     for r in gradient_table(device):
-        err = r["tape"] / r["fd"] - 1.0 if r["fd"] else float("nan")
+        err = [100 * (r["tape"] / f - 1.0) if f else float("nan") for f in (r["fd"], r["fd_coarse"])]
         fd = f"{r['fd']:.4g} | {r['fd_coarse']:.4g}"
-        print(f"| {r['case']} | {r['name']} | {r['tape']:.4g} | {fd} | {100 * err:+.1f} % |")
+        print(f"| {r['case']} | {r['name']} | {r['tape']:.4g} | {fd} | {err[0]:+.1f} % | {err[1]:+.1f} % |")
     print()
-    print("| unpowered drop from 0.4 m | rebound apex tape / MuJoCo [m] | x at the end [m] | pitch at the end [rad] |")
+    print("| unpowered drop | rebound apex tape / MuJoCo [m] | x at the end [m] | pitch at the end [rad] |")
     print("|---|---|---|---|")
     for r in drop_table(device):
         print(

@@ -160,8 +160,9 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     return record, sol
 
 
-def replot(args: OptimalArgs) -> Path:
-    """The figure of a hop JSON (one command's, or a cell of a grid's floor.json details) from its solution vector."""
+def replot(args: OptimalArgs) -> tuple[Path, str]:
+    """The figure of a hop JSON (one command's, or a cell of a grid's floor.json details) from its solution vector,
+    and a line on where the energy goes: stance and flight power, thrust peak (the MuJoCo replay's first hop)."""
     from hopnewton.optimal.figures import fig_optimal_hop
     from hopnewton.optimal.problem import HopSolution, to_params, weights
     from hopnewton.optimal.replay import replay
@@ -183,21 +184,38 @@ def replot(args: OptimalArgs) -> Path:
         f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
         f"{rep['hops'][0]['mean_power_w']:.2f} W (MuJoCo replay){label}"
     )
-    return fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy)
+    path = fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy)
+    return path, energy_split(rep, n * 10, policy)
+
+
+def energy_split(rep: dict, n_ms: int, policy: dict | None) -> str:
+    """Stance and flight shares of the first replayed hop's electrical energy, and when the thrust peaks."""
+    p, stance, t = rep["p_elec_w"][:n_ms], rep["contact"][:n_ms] > 0, rep["t_s"][:n_ms]
+    e = p.sum() * 1e-3
+    k = int(np.argmax(rep["thrust_n"][:n_ms]))
+    lift = t[np.flatnonzero(stance)[-1]] if stance.any() else float("nan")
+    touch = t[np.flatnonzero(stance)[0]] if stance.any() else float("nan")
+    text = (
+        f"hop 1 in MuJoCo: stance {touch:.3f}-{lift:.3f} s, {100 * p[stance].sum() * 1e-3 / e:.0f} % of the energy in "
+        f"stance (mean {p[stance].mean():.2f} W in stance, {p[~stance].mean():.2f} W in flight); thrust peak "
+        f"{rep['thrust_n'][k]:.3f} N at {t[k]:.3f} s"
+    )
+    return text + (f"; policy {policy['mean_power_w']:.2f} W" if policy is not None else "")
 
 
 def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict:
+    import tempfile
+
     from hopnewton.eval_args import parse_args as eval_parse
     from hopnewton.evaluate import evaluate
     from hopnewton.optimal.figures import policy_hops
 
-    out = args.out / "policy_rollout"
-    eval_args = eval_parse(
-        ["--checkpoint", str(args.policy), "--num-envs", "1", "--duration", "6", "--vx", f"{vx:g}", "--z", f"{z:g}"]
-        + ["--device", args.device, "--no-figures", "--out", str(out)]
-    )
-    eval_args.overwrite = True
-    metrics = evaluate(eval_args)
+    with tempfile.TemporaryDirectory(prefix="optimal_policy_") as out:  # the rollout's own outputs are not kept
+        eval_args = eval_parse(
+            ["--checkpoint", str(args.policy), "--num-envs", "1", "--duration", "6", "--vx", f"{vx:g}"]
+            + ["--z", f"{z:g}", "--device", args.device, "--no-figures", "--out", str(Path(out) / "eval")]
+        )
+        metrics = evaluate(eval_args)
     trace = policy_hops(metrics["_trajectory"], 0, period_s, 1)
     trace["mean_power_w"] = metrics["mean_power_w"]["mean"]
     return trace
@@ -230,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
             raise OptimalError(str(exc)) from None
         args.out.mkdir(parents=True, exist_ok=True)
         if args.replot is not None:
-            print(f"wrote {replot(args)}")
+            path, summary = replot(args)
+            print(summary)
+            print(f"wrote {path}")
             return
         if not args.grid:
             warm = None

@@ -1,9 +1,9 @@
-"""One periodic hop of the USD hopper, differentiable: Featherstone + penalty contacts on a ``wp.Tape``, recorded once
-and replayed (forward and backward) as a Warp graph.
+"""One periodic hop of the USD hopper, differentiable: Featherstone and a penalty foot contact on a ``wp.Tape``,
+recorded once and replayed (forward and backward) as a Warp graph.
 
 Timing, as the env: the throttles are held for a control step (10 ms); the motor advances once per millisecond
 (rotor-speed lag, thrust and electrical power at the lagged speed, ``hopnewton.motor``); the rigid-body step is
-``dt_s`` (0.5 ms by default, two steps per motor step). The rollout starts at an apex and runs ``n_ctrl`` control
+``dt_s`` (0.25 ms by default, four steps per motor step). The rollout starts at an apex and runs ``n_ctrl`` control
 steps, one hop period T = n_ctrl x 10 ms.
 """
 
@@ -39,18 +39,24 @@ class TapeConfig:
     """Physics settings of the differentiable hop (SI units)."""
 
     asset: str = str(DEFAULT_ASSET)
-    substeps_per_ms: int = 2
-    """Featherstone steps per 1 ms motor step (dt = 0.5 ms: at 1 ms the penalty foot loses ~6 % more energy)."""
-    contact_ke_n_m: float = 2500.0
-    """Penalty stiffness [N/m]: MuJoCo's solref (0.002 s, 1) on the 10 g foot, k = m / 0.002^2."""
-    contact_kd_ns_m: float = 10.0
-    """Penalty damping [N s/m]: the same solref's damping ratio 1, kd = 2 sqrt(ke m)."""
+    substeps_per_ms: int = 4
+    """Featherstone steps per 1 ms motor step (dt = 0.25 ms: the contact and end-stop gains below need it)."""
+    contact_ke_n_m: float = 5000.0
+    """Penalty stiffness [N/m] of the foot on the ground. MuJoCo's soft contact (solref 0.002 s, damping ratio 1)
+    scales with the effective mass it stops: the 10 g foot at touchdown, the whole 99 g robot when the body hits
+    the leg's end-stop. 5000 / 30 is overdamped for the foot and underdamped for the robot; the rebound after
+    unpowered drops from 0.4, 0.55 and 0.65 m then lands within 1 cm of MuJoCo's (``--check``)."""
+    contact_kd_ns_m: float = 30.0
+    """Penalty damping [N s/m] (with the foot's 10 g, kd dt / m = 0.75 < 2: stable at dt = 0.25 ms)."""
     contact_kf_ns_m: float = 40.0
     """Viscous friction slope [N s/m] below the Coulomb limit. At 10 the foot creeps 12 mm forward through a leaning
     stance where MuJoCo's stays within 1 mm (the body then pitches twice as far); at 40 it creeps 1.7 mm. At 100 the
     forward pass is fine but the backward pass diverges (the sticking foot's adjoint)."""
     friction: float = 0.8
     """Coulomb coefficient of the foot-ground pair (the foot's material, which MuJoCo uses by its priority)."""
+    leg_limit_kd_ns_m: float = 60.0
+    """Damping of the leg's end-stops [N s/m] (the asset's newton:limitDamping is 10): critical for the body on the
+    1e4 N/m stop, as MuJoCo's solreflimit (0.002 s, 1) is; at 10 the stop returns 3 cm more rebound from 0.55 m."""
     damper_ramp_m: float = 1.0e-3
     """Penetration over which the contact damper fades in (``foot_contact_kernel``): continuous at touchdown."""
     max_tilt_rad: float = 1.0
@@ -66,7 +72,8 @@ class TapeConfig:
     def validate(self) -> None:
         if not (isinstance(self.substeps_per_ms, int) and self.substeps_per_ms >= 1):
             raise ValueError(f"substeps_per_ms must be a positive integer, got {self.substeps_per_ms!r}")
-        for name in ("contact_ke_n_m", "contact_kd_ns_m", "friction", "damper_ramp_m", "max_tilt_rad", "min_height_m"):
+        names = ("contact_ke_n_m", "contact_kd_ns_m", "leg_limit_kd_ns_m", "friction", "damper_ramp_m")
+        for name in (*names, "max_tilt_rad", "min_height_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
@@ -123,6 +130,9 @@ class HopTape:
         # the ground contact is foot_contact_kernel's (only the foot meets the ground: a hop whose frame touches
         # it has fallen, the path penalty's low body), so Newton's collision pipeline is not needed
         self.model = model = build_model(asset, 1, str(dev), requires_grad=True)
+        limit_kd = model.joint_limit_kd.numpy()
+        limit_kd[-1] = cfg.leg_limit_kd_ns_m  # the leg is the last dof (after the FREE joint's six)
+        model.joint_limit_kd.assign(limit_kd)
         self.solver = _step_buffer_solver(model, self.n_steps)
         self.states = [model.state(requires_grad=True) for _ in range(self.n_steps + 1)]
         self.control = model.control()
