@@ -34,7 +34,8 @@ class OptimalArgs:
     replot: Path | None = None
     """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy)."""
     grid: bool = False
-    """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each speed warm-starts the next)."""
+    """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each height from 0 m/s up, through the
+    --ramp continuation, each speed warm-starting the next)."""
     periods: tuple[int, ...] = (0, 2)
     """Hop periods tried, in control steps (10 ms) added to the spring-mass estimate; the lowest floor is kept."""
     iters: int = 80
@@ -49,9 +50,9 @@ class OptimalArgs:
     """Write into a non-empty --out."""
     floor_json: Path | None = None
     """With --grid: also write the floor table here (docs/optimal_floor.json is the one evaluate.py reads)."""
-    ramp: float = 0.5
+    ramp: float = 0.25
     """A single command above this speed is reached by a continuation 0, ramp, 2 ramp, ... m/s, each hop
-    warm-starting the next (a cold start at 1.5 m/s finds no periodic hop)."""
+    warm-starting the next (a cold start at 1.5 m/s finds no periodic hop, nor do steps of 0.5 m/s)."""
     device: str = "cpu"
 
 
@@ -72,7 +73,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
     p.add_argument("--floor-json", type=Path, help="with --grid: also write the floor table here")
-    p.add_argument("--ramp", type=float, default=d.ramp, help="speed step of the continuation [m/s] (default 0.5)")
+    p.add_argument("--ramp", type=float, default=d.ramp, help="speed step of the continuation [m/s] (default 0.25)")
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
     args = OptimalArgs(
@@ -263,9 +264,12 @@ def main(argv: list[str] | None = None) -> int:
             return
         cells = []
         for z in GRID_HEIGHTS:
-            warm = None
+            warm, previous = None, 0.0
             for vx in GRID_SPEEDS:
+                for v in ramp_speeds(vx - previous, args.ramp)[1:-1]:  # the continuation between grid speeds
+                    _, warm = run_command(previous + v, z, args, warm, fig_name=f"ramp_vx{previous + v:g}_z{z:g}.png")
                 record, warm = run_command(vx, z, args, warm)
+                previous = vx
                 cells.append(record)
                 table = json.dumps(floor_table(cells), indent=1, default=_jsonable)
                 (args.out / "floor.json").write_text(table)

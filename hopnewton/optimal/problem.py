@@ -30,6 +30,10 @@ class SolveConfig:
     """Penalty continuation: mu [W] per unit residual^2 (RESIDUAL_SCALES), one L-BFGS-B run each."""
     max_iter: int = 120
     """L-BFGS-B iterations per penalty stage."""
+    adam_steps: int = 60
+    """Projected Adam steps taken where L-BFGS-B's line search fails at once."""
+    adam_lr: float = 3.0e-3
+    """Their step size, in optimizer units (throttle sqrt, rad, 10 rad/s, m/s, omega_max)."""
     tape: TapeConfig = field(default_factory=TapeConfig)
 
 
@@ -177,6 +181,13 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
             return loss, grad
 
         res = minimize(fun, x, jac=True, method="L-BFGS-B", bounds=bounds(n), options={"maxiter": cfg.max_iter})
+        if res.nit < 2 and not res.success:
+            # the line search failed at once: the loss has kinks (contact switches), so take projected Adam steps
+            # down the gradient, then let L-BFGS-B start afresh from there
+            x_adam = adam(fun, res.x, bounds(n), cfg.adam_steps, cfg.adam_lr)
+            res = minimize(
+                fun, x_adam, jac=True, method="L-BFGS-B", bounds=bounds(n), options={"maxiter": cfg.max_iter}
+            )
         x = res.x
         tape.evaluate(to_params(x, n), w)
         out = tape.readout()
@@ -201,6 +212,23 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
         runtime_s=time.perf_counter() - t0,
         history=history,
     )
+
+
+def adam(fun, x0: np.ndarray, box, steps: int, lr: float) -> np.ndarray:
+    """``steps`` Adam steps on ``fun`` (returns loss, gradient), projected into the bounds ``box``; the best x seen."""
+    lo, hi = np.array(box, np.float64).T
+    x = np.array(x0, np.float64)
+    m = np.zeros_like(x)
+    v = np.zeros_like(x)
+    best, best_x = math.inf, x.copy()
+    for k in range(1, steps + 1):
+        loss, g = fun(x)
+        if loss < best:
+            best, best_x = loss, x.copy()
+        m = 0.9 * m + 0.1 * g
+        v = 0.999 * v + 0.001 * g * g
+        x = np.clip(x - lr * (m / (1 - 0.9**k)) / (np.sqrt(v / (1 - 0.999**k)) + 1e-12), lo, hi)
+    return best_x
 
 
 def gradient_check(tape: HopTape, x: np.ndarray, indices, mu: float = 3.0, step: float = 3.0e-3) -> list[dict]:
