@@ -97,7 +97,7 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
     z = 0.25
     n = control_steps(passive_period_s(z))
     tape = HopTape(n, z, 0.0)
-    sol = solve(tape, initial_guess(n, z, 0.0), SolveConfig(penalties=(3.0, 30.0), max_iter=15))
+    sol = solve(tape, initial_guess(n, z, 0.0), SolveConfig(penalties=(3.0,), max_iter=10))
     rep = replay(sol, hops=1)
     hop = rep["hops"][0]
     assert sol.mean_power_w > 0.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -271,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                 record, warm = run_command(vx, z, args, warm)
                 previous = vx
                 cells.append(record)
-                table = json.dumps(floor_table(cells), indent=1, default=_jsonable)
+                table = json.dumps(floor_table(cells, argv), indent=1, default=_jsonable)
                 (args.out / "floor.json").write_text(table)
                 if args.floor_json is not None:
                     args.floor_json.write_text(table)
@@ -293,7 +294,7 @@ def ramp_speeds(vx: float, step: float) -> list[float]:
     return [round(vx * k / n, 6) for k in range(n + 1)] if n else [vx]
 
 
-def floor_table(cells: list[dict]) -> dict:
+def floor_table(cells: list[dict], argv: list[str] | None = None) -> dict:
     """The summary that ``evaluate.py`` reads (docs/optimal_floor.json): one row per command."""
     rows = [
         {
@@ -307,5 +308,5 @@ def floor_table(cells: list[dict]) -> dict:
         }
         for c in cells
     ]
-    command = "python scripts/optimal_hop.py --grid --out out/optimal/grid --floor-json docs/optimal_floor.json"
+    command = " ".join(["python scripts/optimal_hop.py", *(sys.argv[1:] if argv is None else argv)])
     return {"command": command, "cells": rows, "details": cells}
