@@ -65,7 +65,7 @@ def fig_optimal_hop(tape_out: dict, replay_out: dict, title: str, path: Path, po
         _shade(ax, replay_out["t_s"], contact)
     axes[0].legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time from the apex [s] (grey bands: stance in the replay)")
-    axes[0].set_title(title, fontsize=9)
+    axes[0].set_title(title.replace(": ", ":\n", 1), fontsize=8)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

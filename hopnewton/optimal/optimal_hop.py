@@ -32,6 +32,8 @@ class OptimalArgs:
     """Apex height of the body COM [m]."""
     check: bool = False
     """Print the gradient check and the unpowered-drop comparison (hopnewton.optimal.checks) and exit."""
+    tables: Path | None = None
+    """Print the markdown table of a floor table (--grid's floor.json) and exit."""
     replot: Path | None = None
     """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy)."""
     grid: bool = False
@@ -66,6 +68,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--z", type=float, default=d.z, help="apex height [m] (default 0.4)")
     p.add_argument("--grid", action="store_true", help="v_x in {0,0.5,1,1.5,2} x z in {0.35,0.5,0.65}")
     p.add_argument("--check", action="store_true", help="print the gradient and contact checks and exit")
+    p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown table of a floor.json and exit")
     p.add_argument("--replot", type=Path, metavar="JSON", help="redraw the figure of a hop JSON this script wrote")
     p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
     p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
@@ -78,8 +81,8 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
     args = OptimalArgs(
-        a.vx, a.z, a.check, a.replot, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy, a.out, a.overwrite,
-        a.floor_json, a.ramp, a.device,
+        a.vx, a.z, a.check, a.tables, a.replot, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy,
+        a.out, a.overwrite, a.floor_json, a.ramp, a.device,
     )  # fmt: skip
     check_args(args)
     return args
@@ -235,6 +238,12 @@ def main(argv: list[str] | None = None) -> int:
             wp.get_device(args.device)
         except Exception as exc:  # Warp raises a bare RuntimeError for an unknown device
             raise OptimalError(f"--device {args.device}: {exc}") from None
+        if args.tables is not None:
+            try:
+                print(floor_markdown(json.loads(args.tables.read_text())), end="")
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                raise OptimalError(f"--tables {args.tables}: not a floor table ({exc})") from None
+            return
         if args.check:
             from hopnewton.optimal.checks import print_checks
 
@@ -292,6 +301,25 @@ def ramp_speeds(vx: float, step: float) -> list[float]:
     """0, step, 2 step, ... up to and ending at vx: the continuation that reaches a fast hop from hopping in place."""
     n = max(0, math.ceil(vx / step - 1e-9))
     return [round(vx * k / n, 6) for k in range(n + 1)] if n else [vx]
+
+
+def floor_markdown(table: dict) -> str:
+    """The floor table as markdown: floor, periodicity and the MuJoCo replay's first hop per cell."""
+    lines = [
+        f"`{table['command']}`",
+        "",
+        "| v_x,cmd [m/s] | z [m] | floor [W] | period [s] | worst tape residual [units] | periodic | "
+        "MuJoCo hop 1: worst residual [units], apex [m], fell |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in table["details"]:
+        hop = c["replay"][0]
+        lines.append(
+            f"| {c['vx_cmd_m_s']:g} | {c['z_m']:g} | {c['mean_power_w']:.3f} | {c['period_s']:.2f} | "
+            f"{c['max_scaled_residual']:.2f} | {'yes' if c['feasible'] else 'no'} | "
+            f"{hop['max_scaled_residual']:.2f}, {hop['max_height_m']:.3f}, {'yes' if hop['fell'] else 'no'} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def floor_table(cells: list[dict], argv: list[str] | None = None) -> dict:
