@@ -106,18 +106,21 @@ def with_current_names(default: Any, value: Any) -> Any:
     ``ADDED_FIELDS``); nothing else changes."""
     if not (dataclasses.is_dataclass(default) and isinstance(value, dict)):
         return value
-    renamed = getattr(default, "RENAMED_FIELDS", {})
-    value = {renamed.get(k, k): v for k, v in value.items()}
-    added = {k: to_jsonable(v) for k, v in getattr(default, "ADDED_FIELDS", {}).items()}
-    value = {**added, **value}  # a field added since the config was saved: the value that trained then
     sub = {f.name: getattr(default, f.name) for f in dataclasses.fields(default)}
-    return {k: with_current_names(sub[k], v) if k in sub else v for k, v in value.items()}
+    return {k: with_current_names(sub[k], v) if k in sub else v for k, v in _current_keys(default, value).items()}
+
+
+def _current_keys(default: Any, value: dict) -> dict:
+    """One level of ``with_current_names``: the dataclass ``default``'s renamed and added fields in ``value``."""
+    renamed = getattr(default, "RENAMED_FIELDS", {})
+    added = {k: to_jsonable(v) for k, v in getattr(default, "ADDED_FIELDS", {}).items()}
+    return {**added, **{renamed.get(k, k): v for k, v in value.items()}}  # added: the value that trained then
 
 
 def from_jsonable(default: Any, value: Any) -> Any:
     """Rebuild ``default``'s type (nested dataclasses, tuples, paths) from the JSON ``value`` (``to_jsonable``)."""
     if dataclasses.is_dataclass(default) and isinstance(value, dict):
-        value = with_current_names(default, value)  # a config saved before a field was renamed
+        value = _current_keys(default, value)  # a config saved before a field was renamed or added
         kwargs = {}
         for f in dataclasses.fields(default):
             if f.name in value:
