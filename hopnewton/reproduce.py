@@ -133,10 +133,10 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
         run_dir = _train(task, out, device, size, seed, time_limit_s, status)
         save()
         if status["stage"] == "train":
-            record = read_json(run_dir / "record.json") or {}
+            done, budget = status["iterations"]
             raise ReproduceError(
-                f"{task}: the training stopped at its time limit after {record.get('iterations')} of "
-                f"{record.get('max_iterations')} iterations; continue it with --continue --out {out}"
+                f"{task}: the training stopped at its time limit after {done} of {budget} iterations; continue it "
+                f"with --continue --out {out}"
             )
     checkpoint = final_checkpoint(run_dir)
     for name, args in evaluations(task, size, checkpoint).items():
@@ -180,9 +180,11 @@ def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     run_dir = train.train(train.parse_args(argv))
     from hopnewton.report import read_json
 
-    stopped = (read_json(run_dir / "record.json") or {}).get("stopped_by_time_limit", False)
+    record = read_json(run_dir / "record.json") or {}
+    stopped = record.get("stopped_by_time_limit", False)
     # relative to ``out``, so that a run finished elsewhere (--continue, --report-only) still finds it
     status.update(run_dir=str(run_dir.relative_to(out)), stage="train" if stopped else "evaluate")
+    status["iterations"] = [record.get("iterations"), record.get("max_iterations")]  # of the whole training
     status["train_s"] = round(status.get("train_s", 0.0) + time.time() - t0, 1)
     return run_dir
 
