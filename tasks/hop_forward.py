@@ -6,8 +6,14 @@ from hopnewton.env_config import EnvConfig
 from tasks.ppo import default_budget, default_ppo
 
 
-def env_config() -> EnvConfig:
+def ablation_base() -> EnvConfig:
+    """The paper's command ranges with the reward defaults, no command curriculum: the config the committed ablations
+    (hop_forward_naive, _no_eff, _no_phase) take their one change from, and trained with for 280 iterations."""
     return EnvConfig(vx_cmd_range=(0.0, 2.0), z_tgt_range=(0.35, 0.65))
+
+
+def env_config() -> EnvConfig:
+    return ablation_base()
 
 
 def ppo_config() -> dict:

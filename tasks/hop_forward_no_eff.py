@@ -5,7 +5,7 @@ from tasks.ppo import default_budget, default_ppo
 
 
 def env_config():
-    cfg = hop_forward.env_config()
+    cfg = hop_forward.ablation_base()
     cfg.reward.w_waste = 0.0
     return cfg
 
