@@ -78,3 +78,34 @@ def _shade(ax, t: np.ndarray, mask: np.ndarray) -> None:
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         ax.axvspan(t[a], t[min(b, len(t) - 1)], color="0.9", zorder=0)
+
+
+def fig_floor_grid(table: dict, path: Path) -> Path:
+    """The floor against the commanded speed, one line per apex height; filled markers where the hop is periodic,
+    open ones where the optimizer did not close it (those are not floors)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    heights = sorted({c["z_m"] for c in table["cells"]})
+    for k, z in enumerate(heights):
+        cells = sorted((c for c in table["cells"] if c["z_m"] == z), key=lambda c: c["vx_cmd_m_s"])
+        v = np.array([c["vx_cmd_m_s"] for c in cells])
+        p = np.array([c["floor_w"] for c in cells])
+        ok = np.array([bool(c["feasible"]) for c in cells])
+        ax.plot(v, p, color=f"C{k}", lw=0.8, alpha=0.5)
+        ax.plot(v[ok], p[ok], "o", color=f"C{k}", label=f"apex {z:g} m")
+        ax.plot(v[~ok], p[~ok], "o", mfc="none", color=f"C{k}")
+    ax.set_xlabel("commanded v_x [m/s]")
+    ax.set_ylabel("floor: mean electrical power [W]")
+    ax.set_title("power floor over the command grid (open markers: not periodic, no floor)", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=72)
+    plt.close(fig)
+    return path

@@ -33,7 +33,8 @@ class OptimalArgs:
     check: bool = False
     """Print the gradient check and the unpowered-drop comparison (hopnewton.optimal.checks) and exit."""
     tables: Path | None = None
-    """Print the markdown table of a floor table (--grid's floor.json) and exit."""
+    """Print the markdown table of a floor table (--grid's floor.json) and exit; with --out, also draw
+    <out>/floor_grid.png (the floor against the speed, per height)."""
     replot: Path | None = None
     """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy)."""
     grid: bool = False
@@ -53,10 +54,22 @@ class OptimalArgs:
     """Write into a non-empty --out."""
     floor_json: Path | None = None
     """With --grid: also write the floor table here (docs/optimal_floor.json is the one evaluate.py reads)."""
+    cells: tuple[tuple[float, float], ...] = ()
+    """Solve only these (v_x, z) commands (``--cells V:Z ...``), each by a continuation from the nearest periodic hop
+    of the --warm files and the --floor-json table (same height, highest speed not above the command; a cold start
+    from 0 m/s where there is none), merged into --floor-json (a cell is replaced only by a better hop: periodic
+    before not, then the lower power)."""
+    warm: tuple[Path, ...] = ()
+    """With --cells: hop JSONs this script wrote (one command's, or a floor table's ``details``) to warm-start from."""
+    refine: int = 1
+    """With --cells: how often per cell a non-periodic continuation stage is retried via the speed halfway between
+    it and the last periodic hop."""
     ramp: float = 0.25
     """A single command above this speed is reached by a continuation 0, ramp, 2 ramp, ... m/s, each hop
     warm-starting the next (a cold start at 1.5 m/s finds no periodic hop, nor do steps of 0.5 m/s)."""
     device: str = "cpu"
+    argv: tuple[str, ...] | None = None
+    """The command line (None: sys.argv), recorded with each hop as the command that made it."""
 
 
 def parse_args(argv: list[str] | None = None) -> OptimalArgs:
@@ -77,12 +90,16 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
     p.add_argument("--floor-json", type=Path, help="with --grid: also write the floor table here")
+    p.add_argument("--cells", type=cell_arg, nargs="+", default=[], metavar="V:Z", help="solve only these commands")
+    p.add_argument("--warm", type=Path, nargs="+", default=[], metavar="JSON", help="with --cells: hops to start from")
+    p.add_argument("--refine", type=int, default=d.refine, help="with --cells: midpoint retries per cell (default 1)")
     p.add_argument("--ramp", type=float, default=d.ramp, help="speed step of the continuation [m/s] (default 0.25)")
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
     args = OptimalArgs(
         a.vx, a.z, a.check, a.tables, a.replot, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy,
-        a.out, a.overwrite, a.floor_json, a.ramp, a.device,
+        a.out, a.overwrite, a.floor_json, tuple(a.cells), tuple(a.warm), a.refine, a.ramp, a.device,
+        None if argv is None else tuple(argv),
     )  # fmt: skip
     check_args(args)
     return args
@@ -99,12 +116,36 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError("--periods takes offsets of at most 20 control steps")
     if not (math.isfinite(args.ramp) and args.ramp > 0.0):
         raise OptimalError(f"--ramp must be a positive speed step, got {args.ramp:g}")
-    if args.floor_json is not None and not args.grid:
-        raise OptimalError("--floor-json needs --grid")
+    if args.floor_json is not None and not (args.grid or args.cells):
+        raise OptimalError("--floor-json needs --grid or --cells")
+    if args.grid and args.cells:
+        raise OptimalError("--grid and --cells exclude each other")
+    if (args.warm or args.refine != OptimalArgs.refine) and not args.cells:
+        raise OptimalError("--warm and --refine need --cells")
+    if args.refine < 0:
+        raise OptimalError(f"--refine must be at least 0, got {args.refine}")
+    for vx, z in args.cells:
+        if not (math.isfinite(vx) and 0.0 <= vx <= 3.0 and math.isfinite(z) and 0.25 <= z <= 1.0):
+            raise OptimalError(f"--cells {vx:g}:{z:g}: v_x must be in [0, 3] m/s and z in [0.25, 1] m")
+    for path in args.warm:
+        if not path.is_file():
+            raise OptimalError(f"--warm {path} not found")
     if args.replot is not None and not args.replot.is_file():
         raise OptimalError(f"--replot {args.replot} not found")
     if args.policy is not None and not Path(args.policy).exists():
         raise OptimalError(f"--policy {args.policy} not found")
+
+
+def cell_arg(text: str) -> tuple[float, float]:
+    """``V:Z`` -> (v_x, z); argparse turns the ValueError into its one-line usage error."""
+    try:
+        vx, z = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(text) from None
+    return vx, z
+
+
+cell_arg.__name__ = "V:Z cell"  # argparse's message: "invalid V:Z cell value: '1.5'"
 
 
 def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=print) -> tuple:
@@ -144,6 +185,7 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
         replay=rep["hops"],
         replay_power_error=first["mean_power_w"] / sol.mean_power_w - 1.0,
         runtime_s=time.perf_counter() - t0,
+        command=command_line(args.argv),
     )
     policy = None
     if args.policy is not None:
@@ -240,9 +282,14 @@ def main(argv: list[str] | None = None) -> int:
             raise OptimalError(f"--device {args.device}: {exc}") from None
         if args.tables is not None:
             try:
-                print(floor_markdown(json.loads(args.tables.read_text())), end="")
+                table = json.loads(args.tables.read_text())
+                print(floor_markdown(table), end="")
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise OptimalError(f"--tables {args.tables}: not a floor table ({exc})") from None
+            if args.out is not None:  # and its figure
+                from hopnewton.optimal.figures import fig_floor_grid
+
+                print(f"wrote {fig_floor_grid(table, args.out / 'floor_grid.png')}")
             return
         if args.check:
             from hopnewton.optimal.checks import print_checks
@@ -262,6 +309,9 @@ def main(argv: list[str] | None = None) -> int:
             path, summary = replot(args)
             print(summary)
             print(f"wrote {path}")
+            return
+        if args.cells:
+            solve_cells(args, log=print)
             return
         if not args.grid:
             warm = None
@@ -290,6 +340,123 @@ def main(argv: list[str] | None = None) -> int:
     return run_cli(body, (OptimalError,))
 
 
+def command_line(argv: list[str] | None = None) -> str:
+    return " ".join(["python scripts/optimal_hop.py", *(sys.argv[1:] if argv is None else argv)])
+
+
+def load_hops(paths) -> list[dict]:
+    """The hop records of JSONs this script wrote: one command's hop, or every cell of a floor table's ``details``."""
+    hops = []
+    for path in paths:
+        try:
+            data = json.loads(Path(path).read_text())
+            records = data["details"] if "details" in data else [data]
+            for r in records:
+                missing = [k for k in ("n_ctrl", "vx_cmd_m_s", "z_m", "x", "feasible", "mean_power_w") if k not in r]
+                if missing:
+                    raise KeyError(", ".join(missing))
+                r["x"] = np.asarray(r["x"], np.float64)
+                r.setdefault("source", str(path))
+            hops.extend(records)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise OptimalError(f"{path}: not a hop JSON or floor table of this script ({exc})") from None
+    return hops
+
+
+def nearest_periodic(hops: list[dict], vx: float, z: float) -> dict | None:
+    """The periodic hop to continue from towards (vx, z): the same height first, then a speed not above vx, then the
+    closest speed (and the nearest height, where no hop has this one)."""
+    periodic = [h for h in hops if h["feasible"]]
+    if not periodic:
+        return None
+    return min(
+        periodic,
+        key=lambda h: (
+            abs(h["z_m"] - z) > 1e-6,
+            abs(h["z_m"] - z),
+            h["vx_cmd_m_s"] > vx + 1e-9,
+            abs(h["vx_cmd_m_s"] - vx),
+            h["mean_power_w"],
+        ),
+    )
+
+
+def better(new: dict, old: dict | None) -> bool:
+    """A periodic hop beats a non-periodic one; between equals the lower power wins."""
+    return old is None or (new["feasible"], -new["mean_power_w"]) > (old["feasible"], -old["mean_power_w"])
+
+
+def merge_cells(table: dict | None, records: list[dict]) -> list[dict]:
+    """A floor table's ``details`` with ``records`` merged in, cell by cell (``better`` decides), in grid order; cells
+    of the old table without a ``command`` get its top-level one (the grid command that wrote it)."""
+    cells = {}
+    for c in (table or {}).get("details", []):
+        c = dict(c)
+        c.setdefault("command", table.get("command", "unknown"))
+        cells[(round(c["vx_cmd_m_s"], 6), round(c["z_m"], 6))] = c
+    for r in records:
+        key = (round(r["vx_cmd_m_s"], 6), round(r["z_m"], 6))
+        if better(r, cells.get(key)):
+            cells[key] = r
+    return [cells[k] for k in sorted(cells, key=lambda k: (k[1], k[0]))]
+
+
+def continuation(v0: float, vx: float, step: float) -> list[float]:
+    """The speeds after v0 up to and ending at vx, in equal steps of at most ``step``."""
+    n = max(1, math.ceil(abs(vx - v0) / step - 1e-9))
+    return [round(v0 + (vx - v0) * k / n, 6) for k in range(1, n + 1)]
+
+
+def solve_cells(args: OptimalArgs, log=print) -> list[dict]:
+    """``--cells``: each command by a continuation from the nearest periodic hop; every stage's hop JSON in --out,
+    each target's result merged into --floor-json as soon as it is solved."""
+    from types import SimpleNamespace
+
+    table = None
+    pool = load_hops(args.warm)
+    if args.floor_json is not None and args.floor_json.is_file():
+        table = json.loads(args.floor_json.read_text())
+        pool += load_hops([args.floor_json])
+    results = []
+    for vx, z in args.cells:
+        start = nearest_periodic(pool, vx, z)
+        if start is None or abs(start["z_m"] - z) > 1e-6:
+            warm, v_last = None, 0.0  # no periodic hop at this height: from hopping in place
+            pending = ramp_speeds(vx, args.ramp)
+            origin = "a cold start at 0 m/s"
+        else:
+            warm, v_last = SimpleNamespace(**start), start["vx_cmd_m_s"]
+            pending = continuation(v_last, vx, args.ramp)
+            origin = f"the periodic hop at {v_last:g} m/s of {start.get('source', 'this run')}"
+        log(f"cell ({vx:g} m/s, {z:g} m): from {origin}, stages {pending}")
+        stages, refines, record = [], args.refine, None
+        while pending:
+            v = pending.pop(0)
+            record, sol = run_command(v, z, args, warm, fig_name=f"hop_vx{v:g}_z{z:g}.png", log=log)
+            record["warm_from"] = origin if not stages else f"this run's {v_last:g} m/s stage"
+            path = args.out / f"hop_vx{v:g}_z{z:g}.json"
+            path.write_text(json.dumps(record, indent=1, default=_jsonable))
+            pool.append({**record, "source": str(path)})
+            stages.append(v)
+            if record["feasible"]:
+                warm, v_last = sol, v
+            elif refines > 0 and abs(v - v_last) > 0.05:
+                refines -= 1
+                pending[:0] = [round(0.5 * (v + v_last), 6), v]  # a smaller step from the last periodic hop
+                log(f"  not periodic at {v:g} m/s: retrying via {pending[0]:g} m/s from {v_last:g} m/s")
+            # else: the next stage starts again from the last periodic hop
+        record["continuation"] = stages
+        results.append(record)
+        if args.floor_json is not None:
+            cells = merge_cells(table, results)
+            table = floor_table(cells, args.argv, command=None)
+            args.floor_json.write_text(json.dumps(table, indent=1, default=_jsonable))
+            kept = next(c for c in cells if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
+            verdict = "updated" if kept is record else "kept (the old hop is better)"
+            log(f"{args.floor_json}: cell ({vx:g}, {z:g}) {verdict}")
+    return results
+
+
 def _jsonable(value):
     """NumPy scalars and arrays as plain JSON values."""
     if isinstance(value, np.generic | np.ndarray):
@@ -304,26 +471,31 @@ def ramp_speeds(vx: float, step: float) -> list[float]:
 
 
 def floor_markdown(table: dict) -> str:
-    """The floor table as markdown: floor, periodicity and the MuJoCo replay's first hop per cell."""
-    lines = [
-        f"`{table['command']}`",
+    """The floor table as markdown: floor, periodicity, the MuJoCo replay's first hop and the command (numbered, listed
+    above the table) that made each cell."""
+    commands = list(dict.fromkeys(c.get("command", table.get("command", "unknown")) for c in table["details"]))
+    lines = [f"{k + 1}. `{cmd}`" for k, cmd in enumerate(commands)] + [
         "",
         "| v_x,cmd [m/s] | z [m] | floor [W] | period [s] | worst tape residual [units] | periodic | "
-        "MuJoCo hop 1: worst residual [units], apex [m], fell |",
-        "|---|---|---|---|---|---|---|",
+        "MuJoCo hop 1: worst residual [units], apex [m], fell | command (continuation stages [m/s]) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for c in table["details"]:
         hop = c["replay"][0]
+        k = commands.index(c.get("command", table.get("command", "unknown"))) + 1
+        stages = f" ({', '.join(f'{v:g}' for v in c['continuation'])})" if c.get("continuation") else ""
         lines.append(
             f"| {c['vx_cmd_m_s']:g} | {c['z_m']:g} | {c['mean_power_w']:.3f} | {c['period_s']:.2f} | "
             f"{c['max_scaled_residual']:.2f} | {'yes' if c['feasible'] else 'no'} | "
-            f"{hop['max_scaled_residual']:.2f}, {hop['max_height_m']:.3f}, {'yes' if hop['fell'] else 'no'} |"
+            f"{hop['max_scaled_residual']:.2f}, {hop['max_height_m']:.3f}, {'yes' if hop['fell'] else 'no'} | "
+            f"{k}{stages} |"
         )
     return "\n".join(lines) + "\n"
 
 
-def floor_table(cells: list[dict], argv: list[str] | None = None) -> dict:
-    """The summary that ``evaluate.py`` reads (docs/optimal_floor.json): one row per command."""
+def floor_table(cells: list[dict], argv: list[str] | None = None, command: str | None = "") -> dict:
+    """The summary that ``evaluate.py`` reads (docs/optimal_floor.json): one row per command, each with the command
+    line that made it; ``command`` (default: this process's) is the table's top-level one, None for a merged table."""
     rows = [
         {
             "vx_cmd_m_s": c["vx_cmd_m_s"],
@@ -333,8 +505,11 @@ def floor_table(cells: list[dict], argv: list[str] | None = None) -> dict:
             "period_s": c["period_s"],
             "feasible": c["feasible"],
             "max_scaled_residual": c["max_scaled_residual"],
+            "command": c.get("command", command_line(argv)),
         }
         for c in cells
     ]
-    command = " ".join(["python scripts/optimal_hop.py", *(sys.argv[1:] if argv is None else argv)])
-    return {"command": command, "cells": rows, "details": cells}
+    table = {"cells": rows, "details": cells}
+    if command is not None:
+        table = {"command": command or command_line(argv), **table}
+    return table
