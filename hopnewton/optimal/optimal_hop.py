@@ -6,7 +6,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +44,9 @@ class OptimalArgs:
     """Hop periods tried, in control steps (10 ms) added to the spring-mass estimate; the lowest floor is kept."""
     iters: int = 80
     """L-BFGS-B iterations per penalty stage."""
+    stall_rounds: int = 0
+    """Rounds of Adam steps and a fresh L-BFGS-B where L-BFGS-B stalls (stops within 2 iterations, claiming
+    convergence) short of a periodic hop (SolveConfig.stall_rounds; 0, the first grid's: only where it fails)."""
     replay_hops: int = 3
     """Hops of the open-loop MuJoCo replay."""
     policy: str | None = None
@@ -85,6 +88,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--replot", type=Path, metavar="JSON", help="redraw the figure of a hop JSON this script wrote")
     p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
     p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
+    p.add_argument("--stall-rounds", type=int, default=d.stall_rounds, help="Adam restarts where L-BFGS-B stalls")
     p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
@@ -96,11 +100,9 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--ramp", type=float, default=d.ramp, help="speed step of the continuation [m/s] (default 0.25)")
     p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
     a = p.parse_args(argv)
-    args = OptimalArgs(
-        a.vx, a.z, a.check, a.tables, a.replot, a.grid, tuple(a.periods), a.iters, a.replay_hops, a.policy,
-        a.out, a.overwrite, a.floor_json, tuple(a.cells), tuple(a.warm), a.refine, a.ramp, a.device,
-        None if argv is None else tuple(argv),
-    )  # fmt: skip
+    names = [f.name for f in fields(OptimalArgs) if f.name != "argv"]
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in vars(a).items() if k in names}
+    args = OptimalArgs(**values, argv=None if argv is None else tuple(argv))
     check_args(args)
     return args
 
@@ -112,6 +114,8 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--z must be in [0.25, 1] m (the body stands at 0.13 m), got {args.z:g}")
     if args.iters < 1 or args.replay_hops < 1:
         raise OptimalError("--iters and --replay-hops must be at least 1")
+    if not 0 <= args.stall_rounds <= 10:
+        raise OptimalError(f"--stall-rounds must be in [0, 10], got {args.stall_rounds}")
     if not args.periods or any(abs(k) > 20 for k in args.periods):
         raise OptimalError("--periods takes offsets of at most 20 control steps")
     if not (math.isfinite(args.ramp) and args.ramp > 0.0):
@@ -163,7 +167,7 @@ def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=prin
         else:
             x0 = initial_guess(n, z, vx)
         log(f"v_x {vx:g} m/s, z {z:g} m, period {n * 0.01:.2f} s ({len(x0)} parameters)")
-        sol = solve(tape, x0, SolveConfig(max_iter=args.iters), log=log)
+        sol = solve(tape, x0, SolveConfig(max_iter=args.iters, stall_rounds=args.stall_rounds), log=log)
         feasible = np.max(np.abs(sol.scaled_residual())) < 1.0
         if best is None or (feasible, -sol.mean_power_w) > (best[2], -best[0].mean_power_w):
             best = (sol, tape.readout(), feasible)

@@ -34,6 +34,10 @@ class SolveConfig:
     """Projected Adam steps taken where L-BFGS-B's line search fails at once."""
     adam_lr: float = 3.0e-3
     """Their step size, in optimizer units (throttle sqrt, rad, 10 rad/s, m/s, omega_max)."""
+    stall_rounds: int = 0
+    """Also where L-BFGS-B stops after fewer than 2 iterations *claiming* convergence (the relative reduction of a
+    float32 loss falls below its tolerance) with the hop not periodic: up to this many rounds of Adam steps and a
+    fresh L-BFGS-B (0: only where the line search fails, the behaviour of the first grid)."""
     tape: TapeConfig = field(default_factory=TapeConfig)
 
 
@@ -181,13 +185,15 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
             return loss, grad
 
         res = minimize(fun, x, jac=True, method="L-BFGS-B", bounds=bounds(n), options={"maxiter": cfg.max_iter})
-        if res.nit < 2 and not res.success:
-            # the line search failed at once: the loss has kinks (contact switches), so take projected Adam steps
-            # down the gradient, then let L-BFGS-B start afresh from there
+        rounds = 0
+        while res.nit < 2 and (rounds == 0 and not res.success or rounds < cfg.stall_rounds and _open(tape, res.x, w)):
+            # the line search failed at once, or stalled: the loss has kinks (contact switches) and is float32, so
+            # take projected Adam steps down the gradient, then let L-BFGS-B start afresh from there
             x_adam = adam(fun, res.x, bounds(n), cfg.adam_steps, cfg.adam_lr)
             res = minimize(
                 fun, x_adam, jac=True, method="L-BFGS-B", bounds=bounds(n), options={"maxiter": cfg.max_iter}
             )
+            rounds += 1
         x = res.x
         tape.evaluate(to_params(x, n), w)
         out = tape.readout()
@@ -212,6 +218,12 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
         runtime_s=time.perf_counter() - t0,
         history=history,
     )
+
+
+def _open(tape: HopTape, x: np.ndarray, w: np.ndarray) -> bool:
+    """Whether the hop at x is not periodic (some residual over one unit)."""
+    tape.evaluate(to_params(x, tape.n_ctrl), w)
+    return bool(np.max(np.abs(tape.readout()["residual"] / RESIDUAL_SCALES)) >= 1.0)
 
 
 def adam(fun, x0: np.ndarray, box, steps: int, lr: float) -> np.ndarray:
