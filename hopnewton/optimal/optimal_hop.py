@@ -429,7 +429,8 @@ def solve_cells(args: OptimalArgs, log=print) -> list[dict]:
             pending = ramp_speeds(vx, args.ramp)
             origin = "a cold start at 0 m/s"
         else:
-            warm, v_last = SimpleNamespace(**start), start["vx_cmd_m_s"]
+            warm = SimpleNamespace(**{**start, "x": np.asarray(start["x"], np.float64)})
+            v_last = start["vx_cmd_m_s"]
             pending = continuation(v_last, vx, args.ramp)
             origin = f"the periodic hop at {v_last:g} m/s of {start.get('source', 'this run')}"
         log(f"cell ({vx:g} m/s, {z:g} m): from {origin}, stages {pending}")
