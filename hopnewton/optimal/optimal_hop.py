@@ -386,8 +386,13 @@ def nearest_periodic(hops: list[dict], vx: float, z: float) -> dict | None:
 
 
 def better(new: dict, old: dict | None) -> bool:
-    """A periodic hop beats a non-periodic one; between equals the lower power wins."""
-    return old is None or (new["feasible"], -new["mean_power_w"]) > (old["feasible"], -old["mean_power_w"])
+    """A periodic hop beats a non-periodic one; of two periodic hops the lower power wins, of two non-periodic ones
+    the lower worst residual (neither is a floor; the nearer to periodic is the better start)."""
+    if old is None or new["feasible"] != old["feasible"]:
+        return old is None or new["feasible"]
+    if new["feasible"]:
+        return new["mean_power_w"] < old["mean_power_w"]
+    return new["max_scaled_residual"] < old["max_scaled_residual"]
 
 
 def merge_cells(table: dict | None, records: list[dict]) -> list[dict]:
