@@ -117,6 +117,15 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         (["--iters", "0"], "--iters and --replay-hops"),
         (["--policy", "/nonexistent/model.pt"], "not found"),
         (["--vx", "fast"], "invalid float value"),
+        (["--cells", "1.5"], "invalid V:Z cell value: '1.5'"),
+        (["--cells", "1.5:x"], "invalid V:Z cell value"),
+        (["--cells", "5:0.4"], "--cells 5:0.4: v_x must be in [0, 3]"),
+        (["--grid", "--cells", "1:0.5"], "--grid and --cells exclude each other"),
+        (["--warm", "hop.json"], "--warm and --refine need --cells"),
+        (["--cells", "1:0.5", "--warm", "/nonexistent/hop.json"], "--warm /nonexistent/hop.json not found"),
+        (["--cells", "1:0.5", "--refine", "-1"], "--refine must be at least 0"),
+        (["--floor-json", "floor.json"], "--floor-json needs --grid or --cells"),
+        (["--stall-rounds", "11"], "--stall-rounds must be in [0, 10]"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):
@@ -146,3 +155,106 @@ def test_floor_table_lookup(tmp_path):
     assert power_floor(2.0, 0.5, path) is None
     assert power_floor(None, 0.5, path) is None
     assert power_floor(1.5, 0.5, tmp_path / "missing.json") is None
+
+
+def _hop(vx, z, feasible, power, command=None):
+    """A hop record as this script writes it (a floor table's ``details`` entry), with a dummy solution vector."""
+    hop = {"vx_cmd_m_s": vx, "z_m": z, "n_ctrl": 4, "x": [0.1] * 13, "feasible": feasible, "mean_power_w": power}
+    hop.update(period_s=0.04, max_scaled_residual=0.5 if feasible else 3.0, replay=[{"mean_power_w": power}])
+    hop["replay"][0].update(max_scaled_residual=1.0, max_height_m=z, fell=False)
+    return hop if command is None else {**hop, "command": command}
+
+
+def test_nearest_periodic_hop_to_continue_from():
+    """Periodic only; the same height before a nearer one; a slower speed before a faster; then the closest."""
+    from hopnewton.optimal.optimal_hop import nearest_periodic
+
+    hops = [_hop(0.5, 0.5, True, 1.0), _hop(1.0, 0.5, False, 1.1), _hop(1.5, 0.5, True, 1.4)]
+    hops += [_hop(1.0, 0.35, True, 0.8), _hop(0.0, 0.65, True, 2.2)]
+    assert nearest_periodic(hops, 1.0, 0.5)["vx_cmd_m_s"] == 0.5  # not the failed 1.0, not the faster 1.5
+    assert nearest_periodic(hops, 2.0, 0.5)["vx_cmd_m_s"] == 1.5
+    assert nearest_periodic(hops, 0.0, 0.5)["vx_cmd_m_s"] == 0.5  # none slower: the closest faster one
+    assert nearest_periodic(hops, 1.0, 0.6)["z_m"] == 0.65  # no hop at 0.6 m: the nearest height
+    assert nearest_periodic([_hop(1.0, 0.5, False, 1.1)], 1.0, 0.5) is None
+
+
+def test_continuation_speeds():
+    from hopnewton.optimal.optimal_hop import continuation, ramp_speeds
+
+    assert continuation(0.5, 1.5, 0.25) == [0.75, 1.0, 1.25, 1.5]
+    assert continuation(1.0, 1.5, 0.3) == [1.25, 1.5]  # equal steps of at most 0.3
+    assert continuation(1.5, 1.5, 0.25) == [1.5]  # a re-solve from the cell's own hop
+    assert ramp_speeds(1.0, 0.5) == [0.0, 0.5, 1.0]
+
+
+def test_merge_keeps_unsolved_cells_and_the_better_hop():
+    """Cells not re-solved stay (and get the old table's command); a periodic hop replaces a non-periodic one, a
+    cheaper periodic hop a dearer one, but not the other way round; the result is in grid order."""
+    from hopnewton.optimal.optimal_hop import merge_cells
+
+    old = {"command": "grid", "details": [_hop(0.0, 0.5, True, 0.9), _hop(1.0, 0.5, False, 1.1)]}
+    old["details"] += [_hop(0.5, 0.35, True, 0.7)]
+    new = [_hop(1.0, 0.5, True, 1.3, "cells"), _hop(0.5, 0.35, True, 0.75, "cells"), _hop(2.0, 0.65, False, 3.0, "c")]
+    cells = merge_cells(old, new)
+    got = [(c["vx_cmd_m_s"], c["z_m"], c["mean_power_w"], c["command"]) for c in cells]
+    assert got == [(0.5, 0.35, 0.7, "grid"), (0.0, 0.5, 0.9, "grid"), (1.0, 0.5, 1.3, "cells"), (2.0, 0.65, 3.0, "c")]
+    assert merge_cells(None, [_hop(1.0, 0.5, False, 1.0), _hop(1.0, 0.5, True, 2.0)])[0]["feasible"]
+    # of two non-periodic hops the one nearer to periodic, whatever its power
+    closer = {**_hop(1.0, 0.5, False, 2.0), "max_scaled_residual": 1.3}
+    assert merge_cells(None, [_hop(1.0, 0.5, False, 1.0), closer])[0]["mean_power_w"] == 2.0
+    assert merge_cells(None, [closer, _hop(1.0, 0.5, False, 1.0)])[0]["mean_power_w"] == 2.0
+
+
+def test_solve_cells_continues_from_the_last_periodic_hop(tmp_path, monkeypatch):
+    """--cells with the solver stubbed out: the continuation starts at the table's periodic hop, a failed stage is
+    retried once through the midpoint, the next stage warm-starts from the last periodic hop (not the failure), every
+    stage's JSON is written, and the floor table gets the new cell with its command, the other cells unchanged."""
+    import json
+    from types import SimpleNamespace
+
+    from hopnewton.metrics import power_floor
+    from hopnewton.optimal import optimal_hop as oh
+
+    floor = tmp_path / "floor.json"
+    table = oh.floor_table([_hop(0.5, 0.5, True, 1.0), _hop(1.0, 0.5, False, 1.2)], command="grid")
+    floor.write_text(json.dumps(table))
+    calls = []
+    periodic = {0.75: [False, True], 0.625: [True], 1.0: [True], 1.25: [True]}  # 0.75 fails the first time
+
+    def fake_run(vx, z, args, warm, fig_name=None, log=print):
+        assert isinstance(warm.x, np.ndarray)  # warm_start reshapes it (a JSON list would not do)
+        calls.append((vx, warm.vx_cmd_m_s))
+        ok = periodic[vx].pop(0)
+        sol = SimpleNamespace(vx_cmd_m_s=vx, x=np.zeros(13), n_ctrl=4)
+        return {**_hop(vx, z, ok, 1.0 + vx / 10), "command": oh.command_line(args.argv)}, sol
+
+    monkeypatch.setattr(oh, "run_command", fake_run)
+    argv = ["--cells", "1:0.5", "--out", str(tmp_path / "out"), "--floor-json", str(floor)]
+    args = oh.parse_args(argv)
+    args.out.mkdir()
+    oh.solve_cells(args, log=lambda *_: None)
+    assert calls == [(0.75, 0.5), (0.625, 0.5), (0.75, 0.625), (1.0, 0.75)]
+    names = sorted(p.name for p in args.out.glob("*.json"))
+    assert names == ["hop_vx0.625_z0.5.json", "hop_vx0.75_z0.5.json", "hop_vx1_z0.5.json"]
+    merged = json.loads(floor.read_text())
+    cells = {(c["vx_cmd_m_s"], c["z_m"]): c for c in merged["cells"]}
+    assert cells[(0.5, 0.5)]["command"] == "grid" and cells[(1.0, 0.5)]["feasible"]
+    assert cells[(1.0, 0.5)]["command"] == "python scripts/optimal_hop.py " + " ".join(argv)
+    assert merged["details"][1]["continuation"] == [0.75, 0.625, 0.75, 1.0]
+    assert power_floor(1.0, 0.5, floor) == 1.1
+    text = oh.floor_markdown(merged)
+    assert text.startswith("1. `grid`\n") and "| 1 |" in text
+    assert "2. `python scripts/optimal_hop.py --cells 1:0.5" in text and "| 2 (0.75, 0.625, 0.75, 1) |" in text
+    # a second call continues from the table's new periodic hop (a JSON list there, as this script writes it)
+    oh.solve_cells(oh.parse_args(["--cells", "1.25:0.5", "--out", str(args.out), "--floor-json", str(floor)]))
+    assert calls[-1] == (1.25, 1.0)
+
+
+def test_a_bad_warm_file_is_one_line(tmp_path, capsys):
+    from hopnewton.optimal.optimal_hop import main
+
+    bad = tmp_path / "notes.json"
+    bad.write_text("{}")
+    rc = main(["--cells", "1:0.5", "--warm", str(bad), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "not a hop JSON or floor table" in err and err.count("\n") == 1, err
