@@ -13,10 +13,11 @@ def ablation_base() -> EnvConfig:
 
 
 def env_config() -> EnvConfig:
-    """The recipe (docs/TRAINING.md): the command curriculum, promoted only while the top band hops, and a velocity
-    kernel of width 0.25 m/s."""
+    """The recipe (docs/TRAINING.md): the command curriculum, promoted only while the top band hops, a contact damping
+    floor that keeps the ground from adding energy, and a velocity kernel of width 0.25 m/s."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
+    cfg.randomization.contact_dampratio = (0.36, 1.0)  # below ~0.35 the 2 ms contact adds energy (docs/MODEL.md §4)
     cfg.reward.sigma_v = 0.25
     return cfg
 
