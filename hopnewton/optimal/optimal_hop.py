@@ -47,6 +47,9 @@ class OptimalArgs:
     stall_rounds: int = 0
     """Rounds of Adam steps and a fresh L-BFGS-B where L-BFGS-B stalls (stops within 2 iterations, claiming
     convergence) short of a periodic hop (SolveConfig.stall_rounds; 0, the first grid's: only where it fails)."""
+    restore_steps: int = 12
+    """Levenberg-Marquardt steps on the residuals alone where the last penalty stage ends short of a periodic hop
+    (SolveConfig.restore_steps; 0: none, the behaviour of the grids before it)."""
     replay_hops: int = 3
     """Hops of the open-loop MuJoCo replay."""
     policy: str | None = None
@@ -89,6 +92,9 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
     p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
     p.add_argument("--stall-rounds", type=int, default=d.stall_rounds, help="Adam restarts where L-BFGS-B stalls")
+    p.add_argument(
+        "--restore-steps", type=int, default=d.restore_steps, help="residual-only LM steps where not periodic (12)"
+    )
     p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
@@ -116,6 +122,8 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError("--iters and --replay-hops must be at least 1")
     if not 0 <= args.stall_rounds <= 10:
         raise OptimalError(f"--stall-rounds must be in [0, 10], got {args.stall_rounds}")
+    if not 0 <= args.restore_steps <= 100:
+        raise OptimalError(f"--restore-steps must be in [0, 100], got {args.restore_steps}")
     if not args.periods or any(abs(k) > 20 for k in args.periods):
         raise OptimalError("--periods takes offsets of at most 20 control steps")
     if not (math.isfinite(args.ramp) and args.ramp > 0.0):
@@ -167,7 +175,8 @@ def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=prin
         else:
             x0 = initial_guess(n, z, vx)
         log(f"v_x {vx:g} m/s, z {z:g} m, period {n * 0.01:.2f} s ({len(x0)} parameters)")
-        sol = solve(tape, x0, SolveConfig(max_iter=args.iters, stall_rounds=args.stall_rounds), log=log)
+        cfg = SolveConfig(max_iter=args.iters, stall_rounds=args.stall_rounds, restore_steps=args.restore_steps)
+        sol = solve(tape, x0, cfg, log=log)
         feasible = np.max(np.abs(sol.scaled_residual())) < 1.0
         if best is None or (feasible, -sol.mean_power_w) > (best[2], -best[0].mean_power_w):
             best = (sol, tape.readout(), feasible)

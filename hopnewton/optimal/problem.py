@@ -38,6 +38,14 @@ class SolveConfig:
     """Also where L-BFGS-B stops after fewer than 2 iterations *claiming* convergence (the relative reduction of a
     float32 loss falls below its tolerance) with the hop not periodic: up to this many rounds of Adam steps and a
     fresh L-BFGS-B (0: only where the line search fails, the behaviour of the first grid)."""
+    restore_steps: int = 12
+    """Where the last penalty stage ends short of a periodic hop: up to this many Levenberg-Marquardt (Gauss-Newton)
+    steps on the scaled residuals alone, from the tape's residual Jacobian (``restore_periodic``), until every
+    residual is below ``restore_target`` units (0: no restoration, the behaviour of the grids before it). The
+    penalty loss cannot get there at mu = 300: L-BFGS-B on mu ||r||^2 stops with "RELATIVE REDUCTION OF F" at
+    1-1.5 units (the float32 loss's round-off against an ill-conditioned sum of 10 squares in 100+ variables)."""
+    restore_target: float = 0.5
+    """Worst scaled residual [units] at which the restoration stops (periodic means below 1)."""
     tape: TapeConfig = field(default_factory=TapeConfig)
 
 
@@ -205,6 +213,17 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
                 f"  mu {mu:g}: loss {res.fun:.4f}, power {p_mean:.3f} W, worst residual {worst:.2f} units "
                 f"({res.nit} iterations, {res.message})"
             )
+    loss = float(res.fun)
+    if cfg.restore_steps > 0 and worst >= 1.0:
+        x, evals, note = restore_periodic(tape, x, cfg.restore_steps, cfg.restore_target)
+        count[0] += evals
+        loss, _ = tape.evaluate(to_params(x, n), w)
+        out = tape.readout()
+        p_mean = out["energy_j"] / tape.period_s
+        worst = float(np.max(np.abs(out["residual"] / RESIDUAL_SCALES)))
+        history.append({"mu": "restore", "loss": loss, "mean_power_w": p_mean, "max_scaled_residual": worst})
+        if log is not None:
+            log(f"  restore: power {p_mean:.3f} W, worst residual {worst:.2f} units ({evals} evaluations, {note})")
     return HopSolution(
         vx_cmd_m_s=tape.vx_cmd_m_s,
         z_m=tape.z0_m,
@@ -213,11 +232,80 @@ def solve(tape: HopTape, x0: np.ndarray, cfg: SolveConfig | None = None, log=Non
         mean_power_w=p_mean,
         residual=out["residual"],
         penalty=out["penalty"],
-        loss=float(res.fun),
+        loss=float(loss),
         evaluations=count[0],
         runtime_s=time.perf_counter() - t0,
         history=history,
     )
+
+
+def residual_jacobian(tape: HopTape, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The scaled residuals r / RESIDUAL_SCALES at x, their Jacobian in optimizer units (N_RESIDUALS, len(x)) and the
+    tilt path penalty, from N_RESIDUALS + 1 tape gradients.
+
+    The tape differentiates only its loss, E / T + sum_k w_k r_k^2 + w_tilt penalty; with w = 0 that is d(E/T)/dp,
+    and with only w_k = F / (2 scale_k r_k) the adjoint of r_k is F / scale_k exactly, so the gradient less the first
+    one, over F, is row k of the Jacobian of the scaled residuals (F = 100 keeps it well above the power's gradient).
+    """
+    n = tape.n_ctrl
+    p = to_params(x, n)
+    zero = np.zeros(N_RESIDUALS + 1)
+    _, g0 = tape.evaluate(p, zero)
+    r = tape.residual.numpy().astype(np.float64)
+    pen = float(tape.penalty.numpy()[0])
+    jac = np.empty((N_RESIDUALS, len(x)))
+    f = 100.0
+    for k in range(N_RESIDUALS):
+        w = zero.copy()
+        rk = r[k] if abs(r[k]) > 1e-20 else 1e-20
+        w[k] = f / (2.0 * RESIDUAL_SCALES[k] * rk)
+        _, g = tape.evaluate(p, w)
+        jac[k] = (g - g0) / f
+    jac[:, 2 * n :] *= STATE_SCALES
+    return r / RESIDUAL_SCALES, jac, pen
+
+
+RESTORE_DAMPING = (1.0e-6, 1.0e-5, 1.0e-4, 1.0e-3, 1.0e-2, 1.0e-1, 1.0, 10.0)
+"""Levenberg-Marquardt damping tried at each restoration step, relative to the mean squared column norm of J."""
+
+
+def restore_periodic(tape: HopTape, x: np.ndarray, steps: int, target: float = 0.5) -> tuple[np.ndarray, int, str]:
+    """Levenberg-Marquardt on the scaled residuals (and the tilt penalty, which must not grow) within the bounds:
+    each step solves min ||J d + r||^2 + lam ||d||^2 over the box (``scipy.optimize.lsq_linear``) and is taken only
+    where sum r^2 + TILT_WEIGHT penalty falls (else lam x 10). The power is left to the penalty stages before it; the
+    step is the least change that closes the hop. Returns (x, tape evaluations, why it stopped)."""
+    from scipy.optimize import lsq_linear
+
+    lo, hi = np.array(bounds(tape.n_ctrl), np.float64).T
+    x = np.array(x, np.float64)
+    evals = 0
+    for step in range(steps + 1):
+        r, jac, pen = residual_jacobian(tape, x)
+        evals += N_RESIDUALS + 1
+        merit = float(r @ r + TILT_WEIGHT * pen)
+        if np.max(np.abs(r)) < target:
+            return x, evals, f"worst residual below {target:g} units after {step} steps"
+        if step == steps:
+            return x, evals, f"{steps} steps"
+        if not np.all(np.isfinite(jac)):
+            return x, evals, "non-finite Jacobian"
+        scale = float(np.mean(np.sum(jac * jac, axis=0))) + 1e-12
+        best = (merit, None)
+        for lam_rel in RESTORE_DAMPING:  # a sweep, not a schedule: the residual is kinked at the 1e-3 scale
+            a = np.vstack([jac, math.sqrt(lam_rel * scale) * np.eye(len(x))])
+            b = np.concatenate([-r, np.zeros(len(x))])
+            d = lsq_linear(a, b, bounds=(lo - x, hi - x), method="bvls").x
+            x_new = np.clip(x + d, lo, hi)
+            tape.evaluate(to_params(x_new, tape.n_ctrl), np.zeros(N_RESIDUALS + 1))
+            evals += 1
+            r_new = tape.residual.numpy().astype(np.float64) / RESIDUAL_SCALES
+            m_new = float(r_new @ r_new + TILT_WEIGHT * float(tape.penalty.numpy()[0]))
+            if np.all(np.isfinite(r_new)) and m_new < best[0]:
+                best = (m_new, x_new)
+        if best[1] is None:
+            return x, evals, f"no step reduces the residual after {step} steps"
+        x = best[1]
+    raise AssertionError("unreachable")
 
 
 def _open(tape: HopTape, x: np.ndarray, w: np.ndarray) -> bool:
