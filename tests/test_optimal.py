@@ -126,6 +126,7 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         (["--cells", "1:0.5", "--refine", "-1"], "--refine must be at least 0"),
         (["--floor-json", "floor.json"], "--floor-json needs --grid or --cells"),
         (["--stall-rounds", "11"], "--stall-rounds must be in [0, 10]"),
+        (["--restore-steps", "-1"], "--restore-steps must be in [0, 100]"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):
@@ -258,3 +259,93 @@ def test_a_bad_warm_file_is_one_line(tmp_path, capsys):
     rc = main(["--cells", "1:0.5", "--warm", str(bad), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert rc == 2 and "not a hop JSON or floor table" in err and err.count("\n") == 1, err
+
+
+class _Array:
+    def __init__(self, values):
+        self.values = np.asarray(values, np.float32)
+
+    def numpy(self):
+        return self.values
+
+
+class _ToyTape:
+    """A stand-in for HopTape with the same evaluate/readout contract: loss = P(p) + sum_k w_k r_k^2 + w_tilt pen,
+    the residuals r(p) = A p + b + 0.02 A sin(3 p) (nonlinear, full rank, zero at a point inside the bounds),
+    P = mean p^2, pen = 0; float32 outputs."""
+
+    def __init__(self, n_ctrl=4, seed=0):
+        from hopnewton.optimal.problem import RESIDUAL_SCALES, to_params
+
+        rng = np.random.default_rng(seed)
+        self.n_ctrl, self.n_params = n_ctrl, 2 * n_ctrl + 5
+        self.period_s, self.vx_cmd_m_s, self.z0_m = 0.04, 1.0, 0.4
+        self.a = rng.normal(size=(10, self.n_params)) * RESIDUAL_SCALES[:, None] * 3.0
+        self.b = 0.0
+        x_star = rng.uniform(0.3, 0.7, size=self.n_params)  # a periodic hop inside the bounds
+        self.b = -self.r_of(to_params(x_star, n_ctrl))
+        self.calls = 0
+
+    def r_of(self, p):
+        return self.a @ p + self.b + 0.02 * self.a @ np.sin(3.0 * p)
+
+    def jac_si(self, p):
+        return self.a + 0.06 * self.a * np.cos(3.0 * p)[None, :]
+
+    def evaluate(self, params, weights):
+        self.calls += 1
+        p = np.asarray(params, np.float64)
+        r = self.r_of(p)
+        w = np.asarray(weights, np.float64)[:10]
+        self.residual, self.penalty = _Array(r), _Array([0.0])
+        self._power = float(np.mean(p**2))
+        loss = self._power + float(w @ r**2)
+        grad = 2.0 * p / len(p) + self.jac_si(p).T @ (2.0 * w * r)
+        return np.float32(loss), grad.astype(np.float32).astype(np.float64)
+
+    def readout(self):
+        return {
+            "energy_j": self._power * self.period_s,
+            "residual": self.residual.numpy().astype(np.float64),
+            "penalty": 0.0,
+        }
+
+
+def test_residual_jacobian_from_loss_gradients():
+    """residual_jacobian's rows (a gradient at weight w_k = F / (2 scale_k r_k) less the power's gradient) are the
+    Jacobian of the scaled residuals in optimizer units (the apex state's STATE_SCALES applied), to float32."""
+    from hopnewton.optimal.problem import RESIDUAL_SCALES, STATE_SCALES, residual_jacobian, to_params
+
+    tape = _ToyTape()
+    x = np.random.default_rng(1).uniform(0.2, 0.8, size=tape.n_params)
+    r, jac, pen = residual_jacobian(tape, x)
+    p = to_params(x, tape.n_ctrl)
+    want = tape.jac_si(p) / RESIDUAL_SCALES[:, None]
+    want[:, 2 * tape.n_ctrl :] *= STATE_SCALES
+    assert tape.calls == 11 and pen == 0.0
+    np.testing.assert_allclose(r, tape.r_of(p) / RESIDUAL_SCALES, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(jac, want, rtol=1e-3, atol=1e-3 * np.abs(want).max())
+
+
+def test_restore_periodic_closes_a_hop_within_the_bounds():
+    """From a start several units from periodic, the Levenberg-Marquardt restoration ends below its target, inside
+    the bounds, with every step it takes lowering the residual; restore_steps=0 in solve() leaves the hop as the
+    penalty stages left it, and the default restores it (history 'restore')."""
+    from hopnewton.optimal.problem import RESIDUAL_SCALES, SolveConfig, bounds, restore_periodic, solve, to_params
+
+    tape = _ToyTape()
+    x0 = np.full(tape.n_params, 0.5)
+    start = np.max(np.abs(tape.r_of(to_params(x0, tape.n_ctrl)) / RESIDUAL_SCALES))
+    assert start > 2.0
+    x, evals, note = restore_periodic(tape, x0, 20, 0.5)
+    lo, hi = np.array(bounds(tape.n_ctrl)).T
+    assert np.all(x >= lo) and np.all(x <= hi)
+    assert np.max(np.abs(tape.r_of(to_params(x, tape.n_ctrl)) / RESIDUAL_SCALES)) < 0.5, note
+    assert "below 0.5" in note and evals == tape.calls
+
+    cfg = SolveConfig(penalties=(1e-6,), max_iter=1, restore_steps=0)
+    plain = solve(_ToyTape(), x0, cfg)
+    assert np.max(np.abs(plain.scaled_residual())) > 1.0 and plain.history[-1]["mu"] == 1e-6
+    cfg.restore_steps = 20
+    fixed = solve(_ToyTape(), x0, cfg)
+    assert fixed.history[-1]["mu"] == "restore" and np.max(np.abs(fixed.scaled_residual())) < 0.5
