@@ -168,7 +168,7 @@ def _hop(vx, z, feasible, power, command=None):
 
 def test_nearest_periodic_hop_to_continue_from():
     """Periodic only; the same height before a nearer one; a slower speed before a faster; then the closest."""
-    from hopnewton.optimal.optimal_hop import nearest_periodic
+    from hopnewton.optimal.floor_table import nearest_periodic
 
     hops = [_hop(0.5, 0.5, True, 1.0), _hop(1.0, 0.5, False, 1.1), _hop(1.5, 0.5, True, 1.4)]
     hops += [_hop(1.0, 0.35, True, 0.8), _hop(0.0, 0.65, True, 2.2)]
@@ -180,7 +180,7 @@ def test_nearest_periodic_hop_to_continue_from():
 
 
 def test_continuation_speeds():
-    from hopnewton.optimal.optimal_hop import continuation, ramp_speeds
+    from hopnewton.optimal.floor_table import continuation, ramp_speeds
 
     assert continuation(0.5, 1.5, 0.25) == [0.75, 1.0, 1.25, 1.5]
     assert continuation(1.0, 1.5, 0.3) == [1.25, 1.5]  # equal steps of at most 0.3
@@ -191,7 +191,7 @@ def test_continuation_speeds():
 def test_merge_keeps_unsolved_cells_and_the_better_hop():
     """Cells not re-solved stay (and get the old table's command); a periodic hop replaces a non-periodic one, a
     cheaper periodic hop a dearer one, but not the other way round; the result is in grid order."""
-    from hopnewton.optimal.optimal_hop import merge_cells
+    from hopnewton.optimal.floor_table import merge_cells
 
     old = {"command": "grid", "details": [_hop(0.0, 0.5, True, 0.9), _hop(1.0, 0.5, False, 1.1)]}
     old["details"] += [_hop(0.5, 0.35, True, 0.7)]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -12,6 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import REPO_ROOT
+from hopnewton.optimal.floor_table import (
+    jsonable,
+    command_line,
+    continuation,
+    floor_markdown,
+    floor_table,
+    merge_cells,
+    nearest_periodic,
+    ramp_speeds,
+)
 
 GRID_SPEEDS = (0.0, 0.5, 1.0, 1.5, 2.0)
 GRID_HEIGHTS = (0.35, 0.5, 0.65)
@@ -332,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
                 _, warm = run_command(vx, args.z, args, warm, fig_name=f"ramp_vx{vx:g}_z{args.z:g}.png")
             record, _ = run_command(args.vx, args.z, args, warm)
             path = args.out / f"optimal_hop_vx{args.vx:g}_z{args.z:g}.json"
-            path.write_text(json.dumps(record, indent=1, default=_jsonable))
+            path.write_text(json.dumps(record, indent=1, default=jsonable))
             print(f"wrote {path} and {args.out / record['figure']}")
             return
         cells = []
@@ -344,17 +353,13 @@ def main(argv: list[str] | None = None) -> int:
                 record, warm = run_command(vx, z, args, warm)
                 previous = vx
                 cells.append(record)
-                table = json.dumps(floor_table(cells, argv), indent=1, default=_jsonable)
+                table = json.dumps(floor_table(cells, argv), indent=1, default=jsonable)
                 (args.out / "floor.json").write_text(table)
                 if args.floor_json is not None:
                     args.floor_json.write_text(table)
         print(f"wrote {args.out / 'floor.json'}" + (f" and {args.floor_json}" if args.floor_json else ""))
 
     return run_cli(body, (OptimalError,))
-
-
-def command_line(argv: list[str] | None = None) -> str:
-    return " ".join(["python scripts/optimal_hop.py", *(sys.argv[1:] if argv is None else argv)])
 
 
 def load_hops(paths) -> list[dict]:
@@ -374,55 +379,6 @@ def load_hops(paths) -> list[dict]:
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise OptimalError(f"{path}: not a hop JSON or floor table of this script ({exc})") from None
     return hops
-
-
-def nearest_periodic(hops: list[dict], vx: float, z: float) -> dict | None:
-    """The periodic hop to continue from towards (vx, z): the same height first, then a speed not above vx, then the
-    closest speed (and the nearest height, where no hop has this one)."""
-    periodic = [h for h in hops if h["feasible"]]
-    if not periodic:
-        return None
-    return min(
-        periodic,
-        key=lambda h: (
-            abs(h["z_m"] - z) > 1e-6,
-            abs(h["z_m"] - z),
-            h["vx_cmd_m_s"] > vx + 1e-9,
-            abs(h["vx_cmd_m_s"] - vx),
-            h["mean_power_w"],
-        ),
-    )
-
-
-def better(new: dict, old: dict | None) -> bool:
-    """A periodic hop beats a non-periodic one; of two periodic hops the lower power wins, of two non-periodic ones
-    the lower worst residual (neither is a floor; the nearer to periodic is the better start)."""
-    if old is None or new["feasible"] != old["feasible"]:
-        return old is None or new["feasible"]
-    if new["feasible"]:
-        return new["mean_power_w"] < old["mean_power_w"]
-    return new["max_scaled_residual"] < old["max_scaled_residual"]
-
-
-def merge_cells(table: dict | None, records: list[dict]) -> list[dict]:
-    """A floor table's ``details`` with ``records`` merged in, cell by cell (``better`` decides), in grid order; cells
-    of the old table without a ``command`` get its top-level one (the grid command that wrote it)."""
-    cells = {}
-    for c in (table or {}).get("details", []):
-        c = dict(c)
-        c.setdefault("command", table.get("command", "unknown"))
-        cells[(round(c["vx_cmd_m_s"], 6), round(c["z_m"], 6))] = c
-    for r in records:
-        key = (round(r["vx_cmd_m_s"], 6), round(r["z_m"], 6))
-        if better(r, cells.get(key)):
-            cells[key] = r
-    return [cells[k] for k in sorted(cells, key=lambda k: (k[1], k[0]))]
-
-
-def continuation(v0: float, vx: float, step: float) -> list[float]:
-    """The speeds after v0 up to and ending at vx, in equal steps of at most ``step``."""
-    n = max(1, math.ceil(abs(vx - v0) / step - 1e-9))
-    return [round(v0 + (vx - v0) * k / n, 6) for k in range(1, n + 1)]
 
 
 def solve_cells(args: OptimalArgs, log=print) -> list[dict]:
@@ -454,7 +410,7 @@ def solve_cells(args: OptimalArgs, log=print) -> list[dict]:
             record, sol = run_command(v, z, args, warm, fig_name=f"hop_vx{v:g}_z{z:g}.png", log=log)
             record["warm_from"] = origin if not stages else f"this run's {v_last:g} m/s stage"
             path = args.out / f"hop_vx{v:g}_z{z:g}.json"
-            path.write_text(json.dumps(record, indent=1, default=_jsonable))
+            path.write_text(json.dumps(record, indent=1, default=jsonable))
             pool.append({**record, "source": str(path)})
             stages.append(v)
             if record["feasible"]:
@@ -469,66 +425,8 @@ def solve_cells(args: OptimalArgs, log=print) -> list[dict]:
         if args.floor_json is not None:
             cells = merge_cells(table, results)
             table = floor_table(cells, args.argv, command=None)
-            args.floor_json.write_text(json.dumps(table, indent=1, default=_jsonable))
+            args.floor_json.write_text(json.dumps(table, indent=1, default=jsonable))
             kept = next(c for c in cells if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
             verdict = "updated" if kept is record else "kept (the old hop is better)"
             log(f"{args.floor_json}: cell ({vx:g}, {z:g}) {verdict}")
     return results
-
-
-def _jsonable(value):
-    """NumPy scalars and arrays as plain JSON values."""
-    if isinstance(value, np.generic | np.ndarray):
-        return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON serializable")
-
-
-def ramp_speeds(vx: float, step: float) -> list[float]:
-    """0, step, 2 step, ... up to and ending at vx: the continuation that reaches a fast hop from hopping in place."""
-    n = max(0, math.ceil(vx / step - 1e-9))
-    return [round(vx * k / n, 6) for k in range(n + 1)] if n else [vx]
-
-
-def floor_markdown(table: dict) -> str:
-    """The floor table as markdown: floor, periodicity, the MuJoCo replay's first hop and the command (numbered, listed
-    above the table) that made each cell."""
-    commands = list(dict.fromkeys(c.get("command", table.get("command", "unknown")) for c in table["details"]))
-    lines = [f"{k + 1}. `{cmd}`" for k, cmd in enumerate(commands)] + [
-        "",
-        "| v_x,cmd [m/s] | z [m] | floor [W] | period [s] | worst tape residual [units] | periodic | "
-        "MuJoCo hop 1: worst residual [units], apex [m], fell | command (continuation stages [m/s]) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for c in table["details"]:
-        hop = c["replay"][0]
-        k = commands.index(c.get("command", table.get("command", "unknown"))) + 1
-        stages = f" ({', '.join(f'{v:g}' for v in c['continuation'])})" if c.get("continuation") else ""
-        lines.append(
-            f"| {c['vx_cmd_m_s']:g} | {c['z_m']:g} | {c['mean_power_w']:.3f} | {c['period_s']:.2f} | "
-            f"{c['max_scaled_residual']:.2f} | {'yes' if c['feasible'] else 'no'} | "
-            f"{hop['max_scaled_residual']:.2f}, {hop['max_height_m']:.3f}, {'yes' if hop['fell'] else 'no'} | "
-            f"{k}{stages} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def floor_table(cells: list[dict], argv: list[str] | None = None, command: str | None = "") -> dict:
-    """The summary that ``evaluate.py`` reads (docs/optimal_floor.json): one row per command, each with the command
-    line that made it; ``command`` (default: this process's) is the table's top-level one, None for a merged table."""
-    rows = [
-        {
-            "vx_cmd_m_s": c["vx_cmd_m_s"],
-            "z_m": c["z_m"],
-            "floor_w": c["mean_power_w"],
-            "replay_w": c["replay"][0]["mean_power_w"],
-            "period_s": c["period_s"],
-            "feasible": c["feasible"],
-            "max_scaled_residual": c["max_scaled_residual"],
-            "command": c.get("command", command_line(argv)),
-        }
-        for c in cells
-    ]
-    table = {"cells": rows, "details": cells}
-    if command is not None:
-        table = {"command": command or command_line(argv), **table}
-    return table
