@@ -12,11 +12,11 @@ import numpy as np
 
 from hopnewton import REPO_ROOT
 from hopnewton.optimal.floor_table import (
-    jsonable,
     command_line,
     continuation,
     floor_markdown,
     floor_table,
+    jsonable,
     merge_cells,
     nearest_periodic,
     ramp_speeds,
