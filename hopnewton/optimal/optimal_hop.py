@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -88,36 +88,39 @@ class OptimalArgs:
 
 
 def parse_args(argv: list[str] | None = None) -> OptimalArgs:
+    """The command line as ``OptimalArgs``: its defaults are the dataclass's; the parser fills what was given."""
+    import argparse
+
     from hopnewton.cli import ArgumentParser
 
-    d = OptimalArgs()
-    p = ArgumentParser(prog="optimal_hop.py", description="The power floor of a periodic hop, by differentiating.")
-    p.add_argument("--vx", type=float, default=d.vx, help="mean forward speed [m/s] (default 1.5)")
-    p.add_argument("--z", type=float, default=d.z, help="apex height [m] (default 0.4)")
+    d = OptimalArgs
+    p = ArgumentParser(
+        prog="optimal_hop.py",
+        description="The power floor of a periodic hop, by differentiating.",
+        argument_default=argparse.SUPPRESS,
+    )
+    p.add_argument("--vx", type=float, help=f"mean forward speed [m/s] (default {d.vx:g})")
+    p.add_argument("--z", type=float, help=f"apex height [m] (default {d.z:g})")
     p.add_argument("--grid", action="store_true", help="v_x in {0,0.5,1,1.5,2} x z in {0.35,0.5,0.65}")
     p.add_argument("--check", action="store_true", help="print the gradient and contact checks and exit")
     p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown table of a floor.json and exit")
     p.add_argument("--replot", type=Path, metavar="JSON", help="redraw the figure of a hop JSON this script wrote")
-    p.add_argument("--periods", type=int, nargs="+", default=list(d.periods), help="period offsets [control steps]")
-    p.add_argument("--iters", type=int, default=d.iters, help="L-BFGS-B iterations per penalty stage (default 80)")
-    p.add_argument("--stall-rounds", type=int, default=d.stall_rounds, help="Adam restarts where L-BFGS-B stalls")
-    p.add_argument(
-        "--restore-steps", type=int, default=d.restore_steps, help="residual-only LM steps where not periodic (12)"
-    )
-    p.add_argument("--replay-hops", type=int, default=d.replay_hops, help="hops of the MuJoCo replay (default 3)")
+    p.add_argument("--periods", type=int, nargs="+", help="period offsets [control steps]")
+    p.add_argument("--iters", type=int, help=f"L-BFGS-B iterations per penalty stage (default {d.iters})")
+    p.add_argument("--stall-rounds", type=int, help="Adam restarts where L-BFGS-B stalls")
+    p.add_argument("--restore-steps", type=int, help=f"residual-only LM steps where not periodic ({d.restore_steps})")
+    p.add_argument("--replay-hops", type=int, help=f"hops of the MuJoCo replay (default {d.replay_hops})")
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
     p.add_argument("--floor-json", type=Path, help="with --grid: also write the floor table here")
-    p.add_argument("--cells", type=cell_arg, nargs="+", default=[], metavar="V:Z", help="solve only these commands")
-    p.add_argument("--warm", type=Path, nargs="+", default=[], metavar="JSON", help="with --cells: hops to start from")
-    p.add_argument("--refine", type=int, default=d.refine, help="with --cells: midpoint retries per cell (default 1)")
-    p.add_argument("--ramp", type=float, default=d.ramp, help="speed step of the continuation [m/s] (default 0.25)")
-    p.add_argument("--device", default=d.device, help="Warp device (default cpu)")
-    a = p.parse_args(argv)
-    names = [f.name for f in fields(OptimalArgs) if f.name != "argv"]
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in vars(a).items() if k in names}
-    args = OptimalArgs(**values, argv=None if argv is None else tuple(argv))
+    p.add_argument("--cells", type=cell_arg, nargs="+", metavar="V:Z", help="solve only these commands")
+    p.add_argument("--warm", type=Path, nargs="+", metavar="JSON", help="with --cells: hops to start from")
+    p.add_argument("--refine", type=int, help=f"with --cells: midpoint retries per cell (default {d.refine})")
+    p.add_argument("--ramp", type=float, help=f"speed step of the continuation [m/s] (default {d.ramp:g})")
+    p.add_argument("--device", help=f"Warp device (default {d.device})")
+    given = {k: tuple(v) if isinstance(v, list) else v for k, v in vars(p.parse_args(argv)).items()}
+    args = OptimalArgs(**given, argv=None if argv is None else tuple(argv))
     check_args(args)
     return args
 
