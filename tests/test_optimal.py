@@ -127,6 +127,8 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         (["--floor-json", "floor.json"], "--floor-json needs --grid or --cells"),
         (["--stall-rounds", "11"], "--stall-rounds must be in [0, 10]"),
         (["--restore-steps", "-1"], "--restore-steps must be in [0, 100]"),
+        (["--closed-loop-hops", "-1"], "--closed-loop-hops must be in [0, 100]"),
+        (["--closed-loop-hops", "two"], "invalid int value"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):
@@ -349,3 +351,105 @@ def test_restore_periodic_closes_a_hop_within_the_bounds():
     cfg.restore_steps = 20
     fixed = solve(_ToyTape(), x0, cfg)
     assert fixed.history[-1]["mu"] == "restore" and np.max(np.abs(fixed.scaled_residual())) < 0.5
+
+
+def _stride_model(n_ctrl: int = 20, seed: int = 0):
+    """A StrideModel with made-up phases, reference and map (a stance at steps 8-12)."""
+    from hopnewton.optimal.closed_loop import STATE_NAMES, STRIDE_INPUTS, STRIDE_OUTPUTS, StrideModel
+
+    rng = np.random.default_rng(seed)
+    no, ns, ni = len(STRIDE_OUTPUTS), len(STATE_NAMES), len(STRIDE_INPUTS)
+    windows = {"descent": (1, 8), "stance": (8, 12), "ascent": (12, 16)}
+    reference = np.column_stack([np.linspace(-0.3, 0.3, n_ctrl), np.full(n_ctrl, 2.0)])
+    s_star = np.array([0.1, -2.0, 1.0, 0.4])
+    y_star = np.concatenate([s_star, [1.0]])
+    y0 = y_star + rng.normal(0.0, 0.02, no)
+    return StrideModel(
+        s_star, y_star, y0, rng.normal(0, 0.5, (no, ns)), rng.normal(0, 0.05, (no, ni)), windows, reference
+    )
+
+
+def test_phase_windows_and_the_touchdown_phase():
+    """The hop's phases from its contact flags; the feed-forward's step runs on from the apex until the touchdown,
+    waits at the step before the optimized touchdown if the foot lands late, and then runs from the touchdown."""
+    from hopnewton.optimal.closed_loop import phase_step, phase_windows
+
+    contact = np.zeros(200, int)
+    contact[83:121] = 1  # touchdown in control step 8, last contact in step 12
+    assert phase_windows(contact, 20, 5) == {"descent": (1, 8), "stance": (8, 13), "ascent": (13, 15)}
+    with pytest.raises(ValueError, match="no stance"):
+        phase_windows(np.zeros(200, int), 20, 5)
+    assert [phase_step(c, None, 9) for c in (0, 5, 8, 12)] == [0, 5, 8, 8]  # late touchdown: held
+    assert [phase_step(c, 7, 9) for c in (7, 8, 10)] == [9, 10, 12]  # early touchdown: the stance pulse moves up
+    assert phase_step(9, 9, 9) == 9  # on time: the optimized hop's own step
+
+
+def test_stride_throttle_signs_windows_and_clipping():
+    """In flight, a body pitched past the reference gets more front than back thrust (front thrust pitches it back),
+    the lean input shifts that reference only in the descent; the pulse scale acts from touchdown to the end of the
+    ascent; the throttles stay in [0, 1]; in stance there is no pitch feedback."""
+    from hopnewton.optimal.closed_loop import STRIDE_STEPS, StrideGains, stride_throttle
+
+    model, gains = _stride_model(), StrideGains()
+    zero = np.zeros(4)
+    ff = np.array([0.2, 0.2])
+    state = np.array([model.reference[3, 0] + 0.05, model.reference[3, 1], 1.0, 0.3, -1.0])
+    u = stride_throttle(3, ff, state, zero, model, gains)
+    assert u[0] > ff[0] > u[1] and u[0] - ff[0] == pytest.approx(gains.pitch * 0.05)
+    np.testing.assert_allclose(stride_throttle(10, ff, state, zero, model, gains), ff)  # stance: feed-forward
+    lean = np.array([0.0, 0.0, 5.0, 0.0])  # the descent's reference 0.05 rad higher: the error vanishes
+    np.testing.assert_allclose(stride_throttle(3, ff, state, lean, model, gains), ff, atol=1e-12)
+    at_14 = stride_throttle(14, ff, state, zero, model, gains)
+    np.testing.assert_allclose(stride_throttle(14, ff, state, lean, model, gains), at_14, atol=1e-12)  # not in ascent
+    pulse = np.array([2.0, 0.0, 0.0, 0.0])
+    on_ref = np.array([*model.reference[10], 1.0, 0.3, 0.0])
+    np.testing.assert_allclose(stride_throttle(10, ff, on_ref, pulse, model, gains), ff * (1 + 2 * STRIDE_STEPS[0]))
+    np.testing.assert_allclose(stride_throttle(3, ff, state, pulse, model, gains), u)  # no pulse in the descent
+    far = np.array([model.reference[3, 0] + 10.0, model.reference[3, 1], 1.0, 0.3, -1.0])
+    assert np.all(stride_throttle(3, np.array([0.9, 0.05]), far, zero, model, gains) == [1.0, 0.0])
+
+
+def test_stride_inputs_reduce_the_predicted_residual_within_bounds():
+    """The per-hop least squares: its inputs lower the linear model's scaled residual below doing nothing, stay
+    within +-max_input, shrink with the damping, and are zero with max_input = 0 (the feed-forward alone)."""
+    from hopnewton.optimal.closed_loop import OUTPUT_SCALES, StrideGains, stride_inputs
+
+    model = _stride_model(seed=3)
+    s = model.s_star + np.array([0.01, 0.1, -0.02, 0.002])
+
+    def predicted(v):
+        return np.linalg.norm((model.y0 - model.y_star + model.a @ (s - model.s_star) + model.b @ v) / OUTPUT_SCALES)
+
+    v = stride_inputs(model, s, StrideGains(damping=1e-6, max_input=1e3))
+    assert predicted(v) < 0.5 * predicted(np.zeros(4))
+    bounded = stride_inputs(model, s, StrideGains(damping=1e-6, max_input=2.0))
+    assert np.all(np.abs(bounded) <= 2.0 + 1e-9) and predicted(bounded) <= predicted(np.zeros(4))
+    damped = stride_inputs(model, s, StrideGains(damping=100.0, max_input=1e3))
+    assert np.linalg.norm(damped) < np.linalg.norm(v)
+    assert np.all(stride_inputs(model, s, StrideGains(max_input=0.0)) == 0.0)
+    with pytest.raises(ValueError, match="damping"):
+        StrideGains(damping=-1.0)
+
+
+def test_the_stride_controller_holds_a_toy_hop_that_drifts_open_loop():
+    """A low in-place hop from the heuristic start (not optimized: its stance pulse is too weak to keep the apex
+    height) in MuJoCo, apex to apex: open loop the apex sinks hop after hop; under the stride controller (its
+    one-hop model measured in MuJoCo first) the second hop's apex stays within a third of the open loop's error, and
+    the extra pulse costs power."""
+    from hopnewton.optimal.closed_loop import StrideGains, closed_loop, fit_stride_model
+    from hopnewton.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
+
+    z = 0.25
+    n = control_steps(passive_period_s(z))
+    sol = HopSolution(0.0, z, n, initial_guess(n, z, 0.0), 1.0, np.zeros(10), 0.0, 0.0, 0, 0.0)
+    model = fit_stride_model(sol)
+    open_loop = closed_loop(sol, 2, StrideGains(pitch=0.0, pitch_rate=0.0, max_input=0.0), model=model)["summary"]
+    closed = closed_loop(sol, 2, model=model)["summary"]
+    z_open = [h["residual"]["z"] for h in open_loop["per_hop"]]
+    z_closed = [h["residual"]["z"] for h in closed["per_hop"]]
+    assert z_open[1] < z_open[0] < -0.01, z_open  # the open loop sinks: more than 2 units per hop
+    assert abs(z_closed[1]) < abs(z_open[1]) / 3, (z_open, z_closed)
+    assert not closed["fell"] and closed["hops_run"] == 2
+    assert all(h["duration_s"] > 0.5 * sol.period_s for h in closed["per_hop"])
+    assert closed["per_hop"][1]["inputs"][0] > 0.0  # a stronger stance pulse
+    assert closed["mean_power_w"] > open_loop["mean_power_w"]

@@ -30,9 +30,12 @@ def policy_hops(traj, env: int, period_s: float, hops: int) -> dict:
     }
 
 
-def fig_optimal_hop(tape_out: dict, replay_out: dict, title: str, path: Path, policy: dict | None = None) -> Path:
+def fig_optimal_hop(
+    tape_out: dict, replay_out: dict, title: str, path: Path, policy: dict | None = None, closed: dict | None = None
+) -> Path:
     """Five panels against time, over one period; ``tape_out`` from HopTape.readout, ``replay_out`` from replay.replay
-    (its first hop; the open-loop replay drifts off in the later ones, which the JSON reports)."""
+    (its first hop; the open-loop replay drifts off in the later ones, which the JSON reports); ``closed`` from
+    closed_loop.closed_loop (its hops run on, drawn over the same period from the start)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -58,6 +61,10 @@ def fig_optimal_hop(tape_out: dict, replay_out: dict, title: str, path: Path, po
         if policy is not None:
             x = policy["t_step_s"] if key in ("thrust_n", "p_elec_w") else policy["t_s"]
             ax.plot(x, policy[key], color="C3", lw=1.0, label="policy")
+        if closed is not None:
+            k = closed["t_s"] <= tape_out["t_s"][-1] + 1e-9
+            y = {"z": closed["pos_w"][:, 2], "vx": closed["lin_vel_w"][:, 0]}.get(key, closed.get(key))
+            ax.plot(closed["t_s"][k], y[k], color="C2", lw=0.9, ls="--", label="optimal, MuJoCo closed loop, hop 1")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     contact = replay_out["contact"] > 0

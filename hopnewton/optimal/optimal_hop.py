@@ -61,6 +61,9 @@ class OptimalArgs:
     (SolveConfig.restore_steps; 0: none, the behaviour of the grids before it)."""
     replay_hops: int = 3
     """Hops of the open-loop MuJoCo replay."""
+    closed_loop_hops: int = 0
+    """Hops of the closed-loop MuJoCo check (hopnewton.optimal.closed_loop: the stride controller, its one-hop model
+    measured in MuJoCo first) after each solved hop, or of the --replot hop (0: none)."""
     policy: str | None = None
     """A checkpoint (or run folder) whose rollout at the command is drawn beside the optimal hop."""
     out: Path | None = None
@@ -110,6 +113,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--stall-rounds", type=int, help="Adam restarts where L-BFGS-B stalls")
     p.add_argument("--restore-steps", type=int, help=f"residual-only LM steps where not periodic ({d.restore_steps})")
     p.add_argument("--replay-hops", type=int, help=f"hops of the MuJoCo replay (default {d.replay_hops})")
+    p.add_argument("--closed-loop-hops", type=int, help="hops of the closed-loop MuJoCo check (default: none)")
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
@@ -132,6 +136,8 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--z must be in [0.25, 1] m (the body stands at 0.13 m), got {args.z:g}")
     if args.iters < 1 or args.replay_hops < 1:
         raise OptimalError("--iters and --replay-hops must be at least 1")
+    if not 0 <= args.closed_loop_hops <= 100:
+        raise OptimalError(f"--closed-loop-hops must be in [0, 100], got {args.closed_loop_hops}")
     if not 0 <= args.stall_rounds <= 10:
         raise OptimalError(f"--stall-rounds must be in [0, 10], got {args.stall_rounds}")
     if not 0 <= args.restore_steps <= 100:
@@ -216,12 +222,15 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     if args.policy is not None:
         policy = _policy_trace(args, vx, z, sol.period_s)
         record["policy"] = {"path": str(args.policy), "mean_power_w": policy["mean_power_w"]}
+    closed = closed_loop_check(sol, args, log) if args.closed_loop_hops > 0 else None
+    if closed is not None:
+        record["closed_loop"] = closed["summary"]
     name = fig_name or f"optimal_hop_vx{vx:g}_z{z:g}.png"
     title = (
         f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
         f"{first['mean_power_w']:.2f} W (MuJoCo replay)"
     )
-    fig_optimal_hop(tape_out, rep, title, args.out / name, policy)
+    fig_optimal_hop(tape_out, rep, title, args.out / name, policy, closed)
     record["figure"] = name
     log(
         f"floor v_x {vx:g} m/s, z {z:g} m: {sol.mean_power_w:.3f} W over a {sol.period_s:.2f} s hop "
@@ -251,13 +260,34 @@ def replot(args: OptimalArgs) -> tuple[Path, str]:
     sol = HopSolution(vx, z, n, x, out["energy_j"] / tape.period_s, out["residual"], out["penalty"], loss, 1, 0.0)
     rep = replay(sol, 1, args.device)
     policy = _policy_trace(args, vx, z, sol.period_s) if args.policy is not None else None
+    closed = closed_loop_check(sol, args, print) if args.closed_loop_hops > 0 else None
+    if closed is not None:
+        path = args.out / f"closed_loop_vx{vx:g}_z{z:g}.json"
+        record = {"hop": str(args.replot), "command": command_line(args.argv), **closed["summary"]}
+        path.write_text(json.dumps(record, indent=1, default=jsonable))
+        print(f"wrote {path}")
     label = f", policy {policy['mean_power_w']:.2f} W" if policy is not None else ""
     title = (
         f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
         f"{rep['hops'][0]['mean_power_w']:.2f} W (MuJoCo replay){label}"
     )
-    path = fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy)
+    path = fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy, closed)
     return path, energy_split(rep, n * 10, policy)
+
+
+def closed_loop_check(sol, args: OptimalArgs, log=print) -> dict:
+    """``args.closed_loop_hops`` hops of the optimized hop in MuJoCo under the stride controller; logs one line."""
+    from hopnewton.optimal.closed_loop import closed_loop
+
+    out = closed_loop(sol, args.closed_loop_hops, device=args.device, log=log)
+    s = out["summary"]
+    worst = ", ".join(f"{r:.2f}" for r in s["max_scaled_residual_per_hop"])
+    log(
+        f"closed loop in MuJoCo, {s['hops_run']} of {s['hops']} hops{' (fell)' if s['fell'] else ''}: "
+        f"{s['mean_power_w']:.3f} W ({100 * s['excess_over_floor']:+.1f} % over the floor), "
+        f"{s['periodic_hops']} hops within one unit; worst residual per hop [units]: {worst}"
+    )
+    return out
 
 
 def energy_split(rep: dict, n_ms: int, policy: dict | None) -> str:

@@ -1,0 +1,320 @@
+"""The optimized hop in the main simulator under feedback: ``HopperSim`` (SolverMuJoCo), the optimal throttles as
+feed-forward, and a hop-to-hop (stride) controller around the optimal hop, its extra power counted.
+
+The open-loop replay (``replay.py``) drifts off the periodic hop within one or two hops: the body is pitch-unstable
+and the two contact models differ (docs/OPTIMAL.md). A tracking of the differentiable hop's trajectory indexed by
+time does not hold it either (pitch feedback in stance turns pitch error into forward speed: there the ground sets the
+pitch, and more thrust on the pitched body pushes it forwards), so the feedback here is a hopper's: an inner pitch
+loop in flight and a correction once per hop. The hops run from apex to apex (``apex_hops.ApexHopper``: a hop ends at
+the first millisecond after its stance with v_z <= 0, and the next hop's control steps, and the feed-forward, start
+there). At each apex the controller reads s_k = (pitch, pitch rate, v_x, z) and chooses STRIDE_INPUTS for the next
+hop (``stride_throttle``): a scale on the stance pulse, a front/back differential in stance, and offsets of the inner
+loop's pitch reference in the descending flight (the touchdown lean: foot placement) and in the ascending flight.
+
+Their effect is measured in MuJoCo itself (``fit_stride_model``): one hop from the optimized apex state with the
+feed-forward alone gives y_0 (the hop's outputs STRIDE_OUTPUTS: the next apex's s and the hop's mean speed) and the
+inner loop's reference (that hop's pitch and pitch rate at each control step); one hop per perturbed state component
+and per input gives A = dy/ds and B = dy/dv by forward differences. Each hop then takes the v that minimizes
+|| (y_0 + A (s_k - s*) + B v - y*) / scale ||^2 + damping || v ||^2 within +-max_input (``scipy.optimize.lsq_linear``;
+y* the optimized apex state and the commanded speed, scale the residual scales of docs/OPTIMAL.md), v in units of
+the difference steps STRIDE_STEPS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from hopnewton.optimal.kernels import RESIDUAL_NAMES
+from hopnewton.optimal.problem import RESIDUAL_SCALES, HopSolution, throttles
+from hopnewton.optimal.tape import CONTROL_MS, MOTOR_DT_S
+
+STATE_NAMES = ("pitch", "pitch_rate", "vx", "z")
+"""The apex state the stride controller reads [rad, rad/s, m/s, m] (v_z is 0 there, to 0.01 m/s)."""
+STATE_STEPS = np.array([-0.002, -0.02, -0.005, -0.0005])
+"""Forward-difference steps of the boundary state, in its units."""
+STRIDE_OUTPUTS = (*STATE_NAMES, "vx_mean")
+OUTPUT_SCALES = RESIDUAL_SCALES[[RESIDUAL_NAMES.index(k) for k in STRIDE_OUTPUTS]]
+STRIDE_INPUTS = ("pulse", "stance_diff", "lean", "ascent_pitch")
+STRIDE_STEPS = np.array([0.05, 0.005, 0.01, 0.01])
+"""One unit of each input: the stance pulse (touchdown to the end of the ascent window) x (1 + 0.05 v); 0.005 throttle
+of front-minus-back differential in stance; 0.01 rad added to the pitch reference of the descending flight (the
+touchdown lean: foot placement) and of the ascending flight."""
+
+
+@dataclass(frozen=True)
+class StrideGains:
+    """How the stride controller trades the residuals against the size of its inputs."""
+
+    damping: float = 0.01
+    """Weight on || v ||^2 (v in STRIDE_STEPS units) against the squared scaled residuals."""
+    max_input: float = 20.0
+    """Bound on |v| of every input, in STRIDE_STEPS units."""
+    feedback: float = 1.0
+    """Factor on the state feedback A (s_k - s*) (0: the trim for the mismatch y_0 - y* alone)."""
+    pitch: float = 0.15
+    """Inner loop, in flight: front-minus-back throttle per rad of pitch error against the feed-forward hop's."""
+    pitch_rate: float = 0.02
+    """Inner loop: per rad/s of pitch-rate error."""
+    apex_margin_m: float = 0.0
+    """Aim the apexes this much below the optimized one (whose stance comes within a few mm of the leg's end-stop in
+    MuJoCo, where the one-hop map jumps)."""
+    tail_steps: int = 8
+    """Control steps before the hop boundary without any input (the rotor speed at the boundary stays the
+    feed-forward's: it has 8 x 10 ms = 3.5 lag time constants to decay)."""
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"StrideGains.{name} must be a non-negative finite number, got {value!r}")
+
+
+@dataclass
+class StrideModel:
+    """The measured one-hop map around the optimized hop (``fit_stride_model``)."""
+
+    s_star: np.ndarray
+    """The optimized apex state (STATE_NAMES)."""
+    y_star: np.ndarray
+    """The target outputs: s_star and the commanded mean speed (STRIDE_OUTPUTS)."""
+    y0: np.ndarray
+    """The outputs of one feed-forward hop from s_star in MuJoCo."""
+    a: np.ndarray
+    """dy/ds (len(STRIDE_OUTPUTS), len(STATE_NAMES))."""
+    b: np.ndarray
+    """dy/dv (len(STRIDE_OUTPUTS), len(STRIDE_INPUTS)), v in STRIDE_STEPS units."""
+    windows: dict
+    """Control-step windows (start, end) of the hop's phases: descent, stance, ascent, from y0's hop."""
+    reference: np.ndarray
+    """The feed-forward hop's pitch and pitch rate at the start of each control step (n_ctrl, 2): the inner loop's
+    reference."""
+
+    def to_json(self) -> dict:
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
+
+
+def phase_windows(contact_ms: np.ndarray, n_ctrl: int, tail_steps: int) -> dict:
+    """Control-step windows of one hop from its per-millisecond contact flags: descent [1, touchdown), stance
+    [touchdown, liftoff), ascent [liftoff, n_ctrl - tail_steps)."""
+    idx = np.flatnonzero(np.asarray(contact_ms[: n_ctrl * CONTROL_MS]) > 0)
+    if idx.size == 0:
+        raise ValueError("the feed-forward hop has no stance")
+    td, lo = int(idx[0]) // CONTROL_MS, int(idx[-1]) // CONTROL_MS + 1
+    end = max(lo, n_ctrl - tail_steps)
+    return {"descent": (1, td), "stance": (td, lo), "ascent": (lo, end)}
+
+
+def stride_throttle(
+    c: int, u_ff: np.ndarray, state: np.ndarray, v: np.ndarray, model: StrideModel, gains: StrideGains
+) -> np.ndarray:
+    """The pair throttles (front, back) of control step c: the feed-forward u_ff (2,) with the hop's inputs v
+    (STRIDE_INPUTS, in STRIDE_STEPS units) and, in the flight windows, the inner pitch loop against the reference
+    shifted by the lean (descent) or ascent_pitch input; ``state`` from ``boundary_state`` at the step's start."""
+    u = np.array(u_ff, np.float64)
+    dv = np.asarray(v, np.float64) * STRIDE_STEPS
+    (d0, d1), (s0, s1), (a0, a1) = model.windows["descent"], model.windows["stance"], model.windows["ascent"]
+    if s0 <= c < a1:
+        u *= 1.0 + dv[0]
+    if s0 <= c < s1:
+        u += np.array([dv[1], -dv[1]])
+    if d0 <= c < d1 or a0 <= c < a1:
+        offset = dv[2] if c < d1 else dv[3]
+        d = gains.pitch * (state[0] - model.reference[c, 0] - offset) + gains.pitch_rate * (
+            state[1] - model.reference[c, 1]
+        )
+        u += np.array([d, -d])  # front thrust pitches the body nose-up negative
+    return np.clip(u, 0.0, 1.0)
+
+
+def boundary_state(joint_q: np.ndarray, joint_qd: np.ndarray) -> np.ndarray:
+    """STATE_NAMES and v_z of a state (joint_q (8,), joint_qd (7,) as ``HopperSim.reset`` takes them)."""
+    q, qd = np.asarray(joint_q, np.float64), np.asarray(joint_qd, np.float64)
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (q[6] * q[4] - q[5] * q[3]))))
+    return np.array([pitch, qd[4], qd[0], q[2], qd[2]])
+
+
+def start_state(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """joint_q, joint_qd of a planar apex state s (STATE_NAMES), leg at rest, at x = 0."""
+    pitch, rate, vx, z = s[:4]
+    q = np.array([0.0, 0.0, z, 0.0, math.sin(0.5 * pitch), 0.0, math.cos(0.5 * pitch), 0.0])
+    qd = np.array([vx, 0.0, 0.0, 0.0, rate, 0.0, 0.0])
+    return q, qd
+
+
+def phase_step(c: int, c_touchdown: int | None, touchdown_ref: int) -> int:
+    """The feed-forward's control step at control step c of a MuJoCo hop: the time since the apex until the
+    touchdown (held at the step before the optimized hop's, ``touchdown_ref``, if the foot lands late), then the
+    time since the touchdown, from the optimized hop's: the stance pulse stays timed to the stance."""
+    if c_touchdown is None:
+        return min(c, touchdown_ref - 1)
+    return touchdown_ref + c - c_touchdown
+
+
+def _one_hop(hopper, solution: HopSolution, s, omega_pair, throttle, windows: dict | None = None) -> dict:
+    """One MuJoCo hop from the apex state s with ``throttle(k, u_ff, state)`` -> pair throttles (k the phase step,
+    ``phase_step`` with the windows' touchdown, or the time since the apex without windows): its outputs
+    (STRIDE_OUTPUTS) and the hop (``ApexHopper.hop``)."""
+    u_ff = throttles(solution.x, solution.n_ctrl, np.array([0, 1]))
+    hopper.reset(*start_state(s), omega_pair)
+    td = windows["stance"][0] + 1 if windows else None
+
+    def step(c, c_td, q, qd):
+        k = c if td is None else phase_step(c, c_td, td)
+        return throttle(k, _ff(u_ff, k), boundary_state(q, qd))
+
+    hop = hopper.hop(step, 2 * solution.n_ctrl)
+    q, qd, _ = hopper.state()
+    return {"y": np.concatenate([boundary_state(q, qd)[:4], [q[0] / hop["duration_s"]]]), "hop": hop}
+
+
+def _ff(u_ff: np.ndarray, c: int) -> np.ndarray:
+    """The feed-forward of control step c; zero past the optimized hop's end (a longer hop in MuJoCo)."""
+    return u_ff[c] if c < len(u_ff) else np.zeros(2)
+
+
+def fit_stride_model(
+    solution: HopSolution, gains: StrideGains | None = None, hopper=None, device: str = "cpu", log=None
+) -> StrideModel:
+    """The one-hop map around the optimized hop in MuJoCo, inner loop included, by forward differences: 2 +
+    len(STATE_NAMES) + len(STRIDE_INPUTS) one-hop runs (``StrideModel``)."""
+    from hopnewton.optimal.apex_hops import ApexHopper
+    from hopnewton.optimal.replay import apex_state
+
+    gains = gains or StrideGains()
+    hopper = hopper or ApexHopper(device)
+    q0, qd0, om0 = apex_state(solution)
+    s_star = boundary_state(q0, qd0)[:4]
+    nominal = _one_hop(hopper, solution, s_star, om0, lambda c, u_ff, _s: u_ff)
+    hop = nominal["hop"]
+    n = max(hop["steps"], solution.n_ctrl)
+    rows = np.minimum(np.maximum(np.arange(n) * CONTROL_MS - 1, 0), len(hop["pitch"]) - 1)  # each step's start
+    rate = np.gradient(hop["pitch"], MOTOR_DT_S)
+    reference = np.column_stack([hop["pitch"][rows], rate[rows]])
+    reference[0] = s_star[:2]
+    windows = phase_windows(hop["contact"], solution.n_ctrl, gains.tail_steps)
+    y_star = np.concatenate([s_star, [solution.vx_cmd_m_s]])
+    model = StrideModel(s_star, y_star, nominal["y"], np.zeros((5, 4)), np.zeros((5, 4)), windows, reference)
+
+    def run(s: np.ndarray, v: np.ndarray) -> np.ndarray:
+        throttle = lambda c, u, st: stride_throttle(c, u, st, v, model, gains)  # noqa: E731
+        return _one_hop(hopper, solution, s, om0, throttle, windows)["y"]
+
+    zero = np.zeros(len(STRIDE_INPUTS))
+    y0 = run(s_star, zero)  # the inner loop against its own reference
+    for k, step in enumerate(STATE_STEPS):
+        model.a[:, k] = (run(s_star + step * np.eye(len(STATE_NAMES))[k], zero) - y0) / step
+    for k in range(len(STRIDE_INPUTS)):
+        model.b[:, k] = run(s_star, np.eye(len(STRIDE_INPUTS))[k]) - y0
+    model.y0 = y0
+    if log is not None:
+        off = np.round((y0 - y_star) / OUTPUT_SCALES, 2)
+        log(f"  stride model: the feed-forward hop's outputs - targets {off} units")
+    return model
+
+
+def stride_inputs(model: StrideModel, s: np.ndarray, gains: StrideGains) -> np.ndarray:
+    """The inputs v for the next hop from the boundary state s: the bounded damped least squares of the module
+    docstring."""
+    from scipy.optimize import lsq_linear
+
+    if gains.max_input == 0.0:  # the feed-forward alone
+        return np.zeros(len(STRIDE_INPUTS))
+    target = model.y_star - np.array([0.0, 0.0, 0.0, gains.apex_margin_m, 0.0])
+    predicted = model.y0 - target + gains.feedback * (model.a @ (np.asarray(s) - model.s_star))
+    w = 1.0 / OUTPUT_SCALES
+    n = len(STRIDE_INPUTS)
+    lhs = np.vstack([w[:, None] * model.b, math.sqrt(gains.damping) * np.eye(n)])
+    rhs = np.concatenate([-w * predicted, np.zeros(n)])
+    return lsq_linear(lhs, rhs, bounds=(-gains.max_input, gains.max_input)).x
+
+
+def closed_loop(
+    solution: HopSolution,
+    hops: int,
+    gains: StrideGains | None = None,
+    device: str = "cpu",
+    model: StrideModel | None = None,
+    log=None,
+) -> dict:
+    """``hops`` hops in MuJoCo from the optimized apex state under the stride controller (``gains``; ``model`` fitted
+    if not given): per hop its power, residuals (RESIDUAL_NAMES, against the hop's start apex, the mean speed over
+    its duration), duration and inputs, and the traces of all hops (``summary``: ``closed_loop_summary``)."""
+    from hopnewton.optimal.apex_hops import ApexHopper
+    from hopnewton.optimal.replay import apex_state, hop_residual
+
+    gains = gains or StrideGains()
+    hopper = ApexHopper(device)
+    model = model or fit_stride_model(solution, gains, hopper, device, log)
+    u_ff = throttles(solution.x, solution.n_ctrl, np.array([0, 1]))
+    hopper.reset(*apex_state(solution))
+    per_hop, traces = [], []
+    td = model.windows["stance"][0] + 1
+    for _ in range(hops):
+        start = hopper.state()
+        v = stride_inputs(model, boundary_state(*start[:2])[:4], gains)
+
+        def step(c, c_td, q, qd, v=v):
+            k = phase_step(c, c_td, td)
+            return stride_throttle(k, _ff(u_ff, k), boundary_state(q, qd), v, model, gains)
+
+        hop = hopper.hop(step, 2 * solution.n_ctrl)
+        end = hopper.state()
+        residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)
+        per_hop.append(
+            {
+                "mean_power_w": hop["energy_j"] / hop["duration_s"],
+                "energy_j": hop["energy_j"],
+                "duration_s": hop["duration_s"],
+                "residual": dict(zip(RESIDUAL_NAMES, residual.tolist(), strict=True)),
+                "max_scaled_residual": float(np.max(np.abs(residual / RESIDUAL_SCALES))),
+                "max_height_m": float(hop["pos_w"][:, 2].max()),
+                "fell": bool(hop["fell"] or not hop["apex"]),
+                "inputs": v.tolist(),
+            }
+        )
+        traces.append(hop)
+        if per_hop[-1]["fell"]:
+            break
+    out = {k: np.concatenate([h[k] for h in traces]) for k in traces[0] if isinstance(traces[0][k], np.ndarray)}
+    out["t_s"] = np.arange(1, len(out["contact"]) + 1) * MOTOR_DT_S
+    out["summary"] = closed_loop_summary(per_hop, solution, gains, model, hops)
+    return out
+
+
+def closed_loop_summary(per_hop: list[dict], solution: HopSolution, gains, model, hops: int) -> dict:
+    """The JSON record of a closed-loop run: per hop its results, the mean power over the hops before the first fall
+    (energy over time) and its excess over the floor, how many hops closed (every residual below one unit)."""
+    kept = [h for h in per_hop if not h["fell"]]
+    mean_w = sum(h["energy_j"] for h in kept) / sum(h["duration_s"] for h in kept) if kept else float("nan")
+    return {
+        "hops": hops,
+        "hops_run": len(per_hop),
+        "fell": any(h["fell"] for h in per_hop),
+        "mean_power_w": mean_w,
+        "floor_w": solution.mean_power_w,
+        "excess_over_floor": mean_w / solution.mean_power_w - 1.0,
+        "max_scaled_residual_per_hop": [h["max_scaled_residual"] for h in per_hop],
+        "periodic_hops": sum(h["max_scaled_residual"] < 1.0 for h in per_hop),
+        "per_hop": per_hop,
+        "gains": asdict(gains),
+        "model": model.to_json(),
+    }
+
+
+def solution_from_record(record: dict) -> HopSolution:
+    """A hop JSON of ``scripts/optimal_hop.py`` (or a floor table's ``details`` cell) as a ``HopSolution``."""
+    residual = np.array([record["residual"][k] for k in RESIDUAL_NAMES], np.float64)
+    return HopSolution(
+        record["vx_cmd_m_s"],
+        record["z_m"],
+        int(record["n_ctrl"]),
+        np.asarray(record["x"], np.float64),
+        float(record["mean_power_w"]),
+        residual,
+        float(record.get("tilt_penalty", 0.0)),
+        float("nan"),
+        int(record.get("evaluations", 0)),
+        float(record.get("runtime_s", 0.0)),
+    )
