@@ -59,3 +59,20 @@ def test_candidate_is_a_drop_in_hop_forward(path):
 def test_candidates_cross_sigma_v_with_w_waste():
     grid = {(c.env_config().reward.sigma_v, c.env_config().reward.w_waste) for c in map(_load, CANDIDATES)}
     assert grid == {(0.25, 0.3), (0.35, 0.3), (0.25, 0.5), (0.35, 0.5)}
+
+
+def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):
+    """aot_cache.py's mechanism: one of the env's Warp modules compiles ahead of time for sm_90 (cubin and
+    PTX) without a GPU, and the script rejects an architecture that is not a compute capability."""
+    import warp as wp
+
+    import hopnewton.motor
+
+    aot = _load(REPO_ROOT / "docs" / "runs" / "recipe_sweep" / "aot_cache.py")
+    module = wp.get_module(hopnewton.motor.__name__)
+    for use_ptx in (False, True):
+        wp.compile_aot_module(module, arch=90, module_dir=tmp_path, use_ptx=use_ptx)
+    assert list(tmp_path.rglob("*.sm90.cubin")) and list(tmp_path.rglob("*.sm90.ptx"))
+    with pytest.raises(SystemExit):
+        aot.parse_args(["--arch", "3"])
+    assert aot.parse_args([]).arch == 90
