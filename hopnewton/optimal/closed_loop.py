@@ -34,7 +34,8 @@ from hopnewton.optimal.tape import CONTROL_MS, MOTOR_DT_S
 STATE_NAMES = ("pitch", "pitch_rate", "vx", "z")
 """The apex state the stride controller reads [rad, rad/s, m/s, m] (v_z is 0 there, to 0.01 m/s)."""
 STATE_STEPS = np.array([-0.002, -0.02, -0.005, -0.0005])
-"""Forward-difference steps of the boundary state, in its units."""
+"""Forward-difference steps of the apex state, in its units: below the optimized apex, where the headline hop's
+one-hop map is smooth (above it the leg strikes its end-stop harder in MuJoCo and the map jumps, docs/OPTIMAL.md)."""
 STRIDE_OUTPUTS = (*STATE_NAMES, "vx_mean")
 OUTPUT_SCALES = RESIDUAL_SCALES[[RESIDUAL_NAMES.index(k) for k in STRIDE_OUTPUTS]]
 STRIDE_INPUTS = ("pulse", "stance_diff", "lean", "ascent_pitch")
@@ -124,7 +125,7 @@ def stride_throttle(
         d = gains.pitch * (state[0] - model.reference[c, 0] - offset) + gains.pitch_rate * (
             state[1] - model.reference[c, 1]
         )
-        u += np.array([d, -d])  # front thrust pitches the body nose-up negative
+        u += np.array([d, -d])  # front thrust lowers the pitch: a body pitched past its reference gets more of it
     return np.clip(u, 0.0, 1.0)
 
 
