@@ -409,6 +409,28 @@ def test_stride_throttle_signs_windows_and_clipping():
     assert np.all(stride_throttle(3, np.array([0.9, 0.05]), far, zero, model, gains) == [1.0, 0.0])
 
 
+def test_roll_loop_sign_and_windows():
+    """A body rolled positive (or rolling positive) in flight gets less thrust on its +y rotors and more on its -y
+    ones, the pairs' front/back split kept; in stance the rotors get the pair throttles alone; clipped to [0, 1]."""
+    from hopnewton.optimal.closed_loop import StrideGains, with_roll_loop
+
+    model, gains = _stride_model(), StrideGains()
+    group, side = np.array([0, 1, 1, 0]), np.array([-1.0, -1.0, 1.0, 1.0])
+    pair = np.array([0.3, 0.1])
+    level = np.array([0.0, 0.0, 1.0, 0.3, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(with_roll_loop(pair, 3, level, model, gains, group, side), pair[group])
+    rolled = level.copy()
+    rolled[5], rolled[6] = 0.02, 0.5
+    u = with_roll_loop(pair, 3, rolled, model, gains, group, side)
+    d = gains.roll * 0.02 + gains.roll_rate * 0.5
+    np.testing.assert_allclose(u, pair[group] - d * side)
+    assert u[2] < pair[1] < u[1] and u[3] < pair[0] < u[0]
+    np.testing.assert_allclose(with_roll_loop(pair, 10, rolled, model, gains, group, side), pair[group])  # stance
+    far = level.copy()
+    far[5] = 10.0
+    assert np.all(with_roll_loop(pair, 3, far, model, gains, group, side) == [1.0, 1.0, 0.0, 0.0])
+
+
 def test_stride_inputs_reduce_the_predicted_residual_within_bounds():
     """The per-hop least squares: its inputs lower the linear model's scaled residual below doing nothing, stay
     within +-max_input, shrink with the damping, and are zero with max_input = 0 (the feed-forward alone)."""

@@ -29,6 +29,7 @@ class ApexHopper:
         self.sim = HopperSim(1, device, SimConfig(), self.motor.yaw_torque_per_thrust)
         dev = self.sim.device
         self.group = np.where(self.sim.asset.rotor_pos_b[:, 0] > 0.0, 0, 1)
+        self.side = np.sign(self.sim.asset.rotor_pos_b[:, 1])  # +1: left (+y), -1: right
         self.omega = wp.zeros((1, 4), dtype=float, device=dev)
         self.throttle = wp.zeros((1, 4), dtype=float, device=dev)
         self.sums = [wp.zeros((1, 4), dtype=float, device=dev) for _ in range(3)]
@@ -53,10 +54,11 @@ class ApexHopper:
         return s.joint_q.numpy().astype(np.float64), s.joint_qd.numpy().astype(np.float64), pair
 
     def hop(self, throttle: Callable[[int, int | None, np.ndarray, np.ndarray], np.ndarray], max_steps: int) -> dict:
-        """Control steps c = 0, 1, ... with the pair throttles ``throttle(c, c_touchdown, joint_q, joint_qd)`` (front,
-        back; c_touchdown: the first control step after the one in which the foot touched down, None before), until
-        the apex after the next stance (or ``max_steps``, or a fall). Returns the traces (TRACE_KEYS), ``duration_s``,
-        ``energy_j``, ``apex`` (whether it ended at an apex), ``fell``, ``steps``, ``touchdown_step``."""
+        """Control steps c = 0, 1, ... with the throttles ``throttle(c, c_touchdown, joint_q, joint_qd)`` (per rotor
+        (4,), or per pair (2,: front, back); c_touchdown: the first control step after the one in which the foot
+        touched down, None before), until the apex after the next stance (or ``max_steps``, or a fall). Returns the
+        traces (TRACE_KEYS), ``duration_s``, ``energy_j``, ``apex`` (whether it ended at an apex), ``fell``, ``steps``,
+        ``touchdown_step``."""
         sim, dev = self.sim, self.sim.device
         trace = {k: [] for k in TRACE_KEYS}
         e0 = float(self.energy.numpy()[0])
@@ -65,8 +67,9 @@ class ApexHopper:
             q, qd, _ = self.state()
             if stance_seen and c_td is None:
                 c_td = c
-            pair = np.clip(np.asarray(throttle(c, c_td, q, qd), np.float64), 0.0, 1.0)
-            self.throttle.assign(pair[self.group][None].astype(np.float32))
+            u = np.clip(np.asarray(throttle(c, c_td, q, qd), np.float64), 0.0, 1.0)
+            u = u if u.shape == (4,) else u[self.group]  # per rotor, or per pair (front, back)
+            self.throttle.assign(u[None].astype(np.float32))
             for _k in range(CONTROL_MS):
                 for a in self.sums:
                     a.zero_()

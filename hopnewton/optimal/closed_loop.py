@@ -59,6 +59,11 @@ class StrideGains:
     """Inner loop, in flight: front-minus-back throttle per rad of pitch error against the feed-forward hop's."""
     pitch_rate: float = 0.02
     """Inner loop: per rad/s of pitch-rate error."""
+    roll: float = 0.15
+    """Roll loop, in flight: left-minus-right throttle per rad of roll (the body's inertia about x is its inertia
+    about y, so the pitch loop's gain)."""
+    roll_rate: float = 0.02
+    """Roll loop: per rad/s of roll rate."""
     apex_margin_m: float = 0.0
     """Aim the apexes this much below the optimized one (whose stance comes within a few mm of the leg's end-stop in
     MuJoCo, where the one-hop map jumps)."""
@@ -130,10 +135,28 @@ def stride_throttle(
 
 
 def boundary_state(joint_q: np.ndarray, joint_qd: np.ndarray) -> np.ndarray:
-    """STATE_NAMES and v_z of a state (joint_q (8,), joint_qd (7,) as ``HopperSim.reset`` takes them)."""
+    """STATE_NAMES, v_z, roll [rad] and roll rate [rad/s] of a state (joint_q (8,), joint_qd (7,) as
+    ``HopperSim.reset`` takes them)."""
     q, qd = np.asarray(joint_q, np.float64), np.asarray(joint_qd, np.float64)
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (q[6] * q[4] - q[5] * q[3]))))
-    return np.array([pitch, qd[4], qd[0], q[2], qd[2]])
+    qx, qy, qz, qw = q[3:7]
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    return np.array([pitch, qd[4], qd[0], q[2], qd[2], roll, qd[3]])
+
+
+def with_roll_loop(
+    pair: np.ndarray, c: int, state: np.ndarray, model: StrideModel, gains: StrideGains, group, side
+) -> np.ndarray:
+    """Per-rotor throttles (4,): the pair throttles (front, back) on each rotor (``group``: 0 front, 1 back) and, in
+    the flight windows, a left-minus-right differential against roll (reference 0: the planar hop), ``side`` +1 for
+    the rotors at +y. Without it the lateral mode, which the planar problem never sees, grows about 30x per hop
+    from round-off and tips the body over within 7 hops even in place (docs/OPTIMAL.md)."""
+    (d0, d1), (a0, a1) = model.windows["descent"], model.windows["ascent"]
+    u = np.asarray(pair, np.float64)[np.asarray(group)]
+    if d0 <= c < d1 or a0 <= c < a1:
+        d = gains.roll * state[5] + gains.roll_rate * state[6]
+        u = u - d * np.asarray(side)  # thrust at +y rolls the body positive: a body rolled positive gets less there
+    return np.clip(u, 0.0, 1.0)
 
 
 def start_state(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -199,7 +222,10 @@ def fit_stride_model(
     model = StrideModel(s_star, y_star, nominal["y"], np.zeros((5, 4)), np.zeros((5, 4)), windows, reference)
 
     def run(s: np.ndarray, v: np.ndarray) -> np.ndarray:
-        throttle = lambda c, u, st: stride_throttle(c, u, st, v, model, gains)  # noqa: E731
+        def throttle(c, u, st):
+            pair = stride_throttle(c, u, st, v, model, gains)
+            return with_roll_loop(pair, c, st, model, gains, hopper.group, hopper.side)
+
         return _one_hop(hopper, solution, s, om0, throttle, windows)["y"]
 
     zero = np.zeros(len(STRIDE_INPUTS))
@@ -257,8 +283,9 @@ def closed_loop(
         v = stride_inputs(model, boundary_state(*start[:2])[:4], gains)
 
         def step(c, c_td, q, qd, v=v):
-            k = phase_step(c, c_td, td)
-            return stride_throttle(k, _ff(u_ff, k), boundary_state(q, qd), v, model, gains)
+            k, state = phase_step(c, c_td, td), boundary_state(q, qd)
+            pair = stride_throttle(k, _ff(u_ff, k), state, v, model, gains)
+            return with_roll_loop(pair, k, state, model, gains, hopper.group, hopper.side)
 
         hop = hopper.hop(step, 2 * solution.n_ctrl)
         end = hopper.state()

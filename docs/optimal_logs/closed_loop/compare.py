@@ -1,7 +1,8 @@
 # ruff: noqa: E402  (warp.config is set before the hopnewton imports)
 """One hop JSON (or a floor table's cell: FILE V Z) in MuJoCo, apex to apex: the stride model's fit, then N hops
-under three controllers (open loop; the inner pitch loop alone; the stride controller, the --closed-loop-hops
-default), and the one-hop map's jump: one feed-forward hop from the optimized apex and from 0.5 mm above it."""
+under three controllers (open loop; the inner pitch and roll loops alone; the stride controller with them, the
+--closed-loop-hops default), and the one-hop map's jump: one feed-forward hop from the optimized apex and from
+0.5 mm above it."""
 
 import json
 import sys
@@ -54,8 +55,8 @@ print(f"fit: {time.perf_counter() - t0:.0f} s")
 print("A (per difference step, in units):\n", model.a * STATE_STEPS / OUTPUT_SCALES[:, None])
 print("B (per input unit, in units):\n", model.b / OUTPUT_SCALES[:, None])
 for name, gains in [
-    ("open loop", StrideGains(pitch=0.0, pitch_rate=0.0, max_input=0.0)),
-    ("inner pitch loop alone", StrideGains(max_input=0.0)),
+    ("open loop", StrideGains(pitch=0.0, pitch_rate=0.0, roll=0.0, roll_rate=0.0, max_input=0.0)),
+    ("inner pitch and roll loops alone", StrideGains(max_input=0.0)),
     ("stride controller (default)", StrideGains()),
 ]:
     t0 = time.perf_counter()
