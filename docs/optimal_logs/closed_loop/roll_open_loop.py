@@ -1,0 +1,32 @@
+"""A grid cell's hop (docs/optimal_floor.json, V Z) open loop in MuJoCo, apex to apex: the lateral state per apex."""
+
+import json
+import math
+import sys
+
+import numpy as np
+
+from hopnewton.optimal.apex_hops import ApexHopper
+from hopnewton.optimal.closed_loop import _ff, solution_from_record
+from hopnewton.optimal.problem import throttles
+from hopnewton.optimal.replay import apex_state
+
+d = json.load(open("docs/optimal_floor.json"))["details"]
+rec = next(c for c in d if c["vx_cmd_m_s"] == float(sys.argv[1]) and c["z_m"] == float(sys.argv[2]))
+sol = solution_from_record(rec)
+h = ApexHopper()
+h.reset(*apex_state(sol))
+u = throttles(sol.x, sol.n_ctrl, np.array([0, 1]))
+for k in range(8):
+    q, qd, _ = h.state()
+    qx, qy, qz, qw = q[3:7]
+    roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+    yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    print(
+        f"apex {k}: y {q[1]:+.2e} m, vy {qd[1]:+.2e}, roll {roll:+.2e} rad, roll rate {qd[3]:+.2e}, "
+        f"yaw {yaw:+.2e}, yaw rate {qd[5]:+.2e}"
+    )
+    hop = h.hop(lambda c, cc, q, qd: _ff(u, c), 2 * sol.n_ctrl)
+    if hop["fell"]:
+        print("fell in hop", k + 1)
+        break
