@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from hopnewton.metrics import euler_zyx
+from hopnewton.optimal.apex_hops import start_state
 from hopnewton.optimal.kernels import RESIDUAL_NAMES
 from hopnewton.optimal.problem import RESIDUAL_SCALES, HopSolution, throttles
 from hopnewton.optimal.tape import CONTROL_MS, MOTOR_DT_S
@@ -138,9 +140,7 @@ def boundary_state(joint_q: np.ndarray, joint_qd: np.ndarray) -> np.ndarray:
     """STATE_NAMES, v_z, roll [rad] and roll rate [rad/s] of a state (joint_q (8,), joint_qd (7,) as
     ``HopperSim.reset`` takes them)."""
     q, qd = np.asarray(joint_q, np.float64), np.asarray(joint_qd, np.float64)
-    qx, qy, qz, qw = q[3:7]
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    roll, pitch, _ = euler_zyx(q[3:7])
     return np.array([pitch, qd[4], qd[0], q[2], qd[2], roll, qd[3]])
 
 
@@ -157,14 +157,6 @@ def with_roll_loop(
         d = gains.roll * state[5] + gains.roll_rate * state[6]
         u = u - d * np.asarray(side)  # thrust at +y rolls the body positive: a body rolled positive gets less there
     return np.clip(u, 0.0, 1.0)
-
-
-def start_state(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """joint_q, joint_qd of a planar apex state s (STATE_NAMES), leg at rest, at x = 0."""
-    pitch, rate, vx, z = s[:4]
-    q = np.array([0.0, 0.0, z, 0.0, math.sin(0.5 * pitch), 0.0, math.cos(0.5 * pitch), 0.0])
-    qd = np.array([vx, 0.0, 0.0, 0.0, rate, 0.0, 0.0])
-    return q, qd
 
 
 def phase_step(c: int, c_touchdown: int | None, touchdown_ref: int) -> int:
