@@ -14,7 +14,7 @@ export WARP_CACHE_PATH=/tmp/warpcache OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
 if [ ! -d /tmp/warpcache ] && [ -f .gpujobs/warpcache.tgz ]; then mkdir -p /tmp/warpcache && tar -xzf .gpujobs/warpcache.tgz -C /tmp/warpcache; fi
 if [ ! -d /tmp/runs ] && [ -f .gpujobs/state.tgz ]; then mkdir -p /tmp/runs && tar -xzf .gpujobs/state.tgz -C /tmp/runs; fi
 mkdir -p /tmp/runs
-variants=${VARIANTS:-"v1 v2 v3 v4"}
+variants=${VARIANTS:-"v1 v2 v3 v4"}; first=${variants%% *}
 here=docs/runs/recipe_sweep
 head=$(cat .gpujobs/commit 2>/dev/null || echo unknown)
 for v in $variants; do
@@ -23,7 +23,7 @@ for v in $variants; do
   cp $here/candidates/${v}_hop_forward.py /tmp/tree_$v/tasks/hop_forward.py
 done
 # compile every kernel once (into WARP_CACHE_PATH) before the trainings start their clocks
-(cd /tmp/tree_v1 && PYTHONPATH=/tmp/site:$PWD python - "$device" <<'PY') > /tmp/runs/warmup.log 2>&1
+(cd /tmp/tree_$first && PYTHONPATH=/tmp/site:$PWD python - "$device" <<'PY') > /tmp/runs/warmup.log 2>&1
 import sys, time
 t = time.time()
 import torch
