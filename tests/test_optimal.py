@@ -376,12 +376,16 @@ def test_phase_windows_and_the_touchdown_phase():
 
     contact = np.zeros(200, int)
     contact[83:121] = 1  # touchdown in control step 8, last contact in step 12
-    assert phase_windows(contact, 20, 5) == {"descent": (1, 8), "stance": (8, 13), "ascent": (13, 15)}
+    windows = phase_windows(contact, 20, 5)
+    assert windows == {"descent": (1, 8), "stance": (8, 13), "ascent": (13, 15), "touchdown": 8.3}
     with pytest.raises(ValueError, match="no stance"):
         phase_windows(np.zeros(200, int), 20, 5)
-    assert [phase_step(c, None, 9) for c in (0, 5, 8, 12)] == [0, 5, 8, 8]  # late touchdown: held
-    assert [phase_step(c, 7, 9) for c in (7, 8, 10)] == [9, 10, 12]  # early touchdown: the stance pulse moves up
-    assert phase_step(9, 9, 9) == 9  # on time: the optimized hop's own step
+    assert [phase_step(c, None, 8.3) for c in (0, 5, 8, 12)] == [0, 5, 8, 8]  # late touchdown: held
+    assert [phase_step(c, 6.4, 8.3) for c in (7, 8, 10)] == [9, 10, 12]  # early touchdown: the stance pulse moves up
+    assert phase_step(9, 8.3, 8.3) == 9  # on time: the optimized hop's own step
+    # interpolated: shifted by the touchdown time itself, the same before the touchdown
+    assert phase_step(10, 6.4, 8.3, interpolate=True) == pytest.approx(11.9)
+    assert phase_step(10, 8.3, 8.3, interpolate=True) == 10.0 and phase_step(5, None, 8.3, interpolate=True) == 5
 
 
 def test_stride_throttle_signs_windows_and_clipping():
@@ -417,7 +421,7 @@ def test_roll_loop_sign_and_windows():
     model, gains = _stride_model(), StrideGains()
     group, side = np.array([0, 1, 1, 0]), np.array([-1.0, -1.0, 1.0, 1.0])
     pair = np.array([0.3, 0.1])
-    level = np.array([0.0, 0.0, 1.0, 0.3, 0.0, 0.0, 0.0])
+    level = np.array([0.0, 0.0, 1.0, 0.3, 0.0, 0.0, 0.0, 0.0])
     np.testing.assert_allclose(with_roll_loop(pair, 3, level, model, gains, group, side), pair[group])
     rolled = level.copy()
     rolled[5], rolled[6] = 0.02, 0.5

@@ -23,7 +23,7 @@ the difference steps STRIDE_STEPS.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -45,6 +45,15 @@ STRIDE_STEPS = np.array([0.05, 0.005, 0.01, 0.01])
 """One unit of each input: the stance pulse (touchdown to the end of the ascent window) x (1 + 0.05 v); 0.005 throttle
 of front-minus-back differential in stance; 0.01 rad added to the pitch reference of the descending flight (the
 touchdown lean: foot placement) and of the ascending flight."""
+FP_INPUTS = (*STRIDE_INPUTS, "brake", "descent")
+"""The inputs of the MuJoCo fixed point (``fixed_point.py``): STRIDE_INPUTS and two more, each added to both pairs'
+throttles: "brake", over BRAKE_WINDOW around the touchdown (thrust against the compression: the headline hop's leg
+strikes its end-stop at about 0.9 m/s in MuJoCo), and "descent", over the descending flight before that window (it
+moves the touchdown's time: ``fixed_point``'s touchdown-phase rule)."""
+FP_STEPS = np.array([*STRIDE_STEPS, 0.02, 0.01])
+"""One unit of each of FP_INPUTS: STRIDE_STEPS, then 0.02 and 0.01 throttle."""
+BRAKE_WINDOW = (-2, 4)
+"""Control steps of the brake around the optimized hop's touchdown step (the rotor lag is 2.3 steps)."""
 
 
 @dataclass(frozen=True)
@@ -66,12 +75,20 @@ class StrideGains:
     about y, so the pitch loop's gain)."""
     roll_rate: float = 0.02
     """Roll loop: per rad/s of roll rate."""
+    roll_lean: float = 0.0
+    """Roll reference in the descending flight per m/s of lateral speed v_y (the lateral foot placement: a body rolled
+    positive puts its foot at +y; 0: the reference is 0 throughout)."""
     apex_margin_m: float = 0.0
     """Aim the apexes this much below the optimized one (whose stance comes within a few mm of the leg's end-stop in
     MuJoCo, where the one-hop map jumps)."""
     tail_steps: int = 8
     """Control steps before the hop boundary without any input (the rotor speed at the boundary stays the
     feed-forward's: it has 8 x 10 ms = 3.5 lag time constants to decay)."""
+    interpolate: bool = False
+    """Shift the feed-forward and the reference after the touchdown by the touchdown's time to the millisecond
+    (linear interpolation between the control steps) instead of to the control step: the one-hop map is then
+    continuous in the touchdown time to 0.1 step, where a touchdown 1 ms later across a step boundary otherwise
+    moves the whole stance pulse by 10 ms (``phase_step``)."""
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -98,6 +115,16 @@ class StrideModel:
     reference: np.ndarray
     """The feed-forward hop's pitch and pitch rate at the start of each control step (n_ctrl, 2): the inner loop's
     reference."""
+    v_star: np.ndarray = field(default_factory=lambda: np.zeros(len(STRIDE_INPUTS)))
+    """The inputs of the hop at s_star (zero: the feed-forward; a MuJoCo fixed point's, ``fixed_point.py``)."""
+    omega0: np.ndarray | None = None
+    """Rotor-pair speeds / omega_max at s_star (None: the optimized hop's)."""
+    gain: np.ndarray | None = None
+    """Per-hop state feedback v = v_star - gain (s - s_star) (len(v_star), len(STATE_NAMES)) instead of the
+    least squares (``stride_inputs``); None: the least squares."""
+    arrival: dict | None = None
+    """The touchdown-phase rule (with FP_INPUTS, ``fixed_point.phase_rule``): the foot's arrival at s_star
+    (``t_ms``, since the apex) and its derivatives by the apex state and the inputs (``ds``, ``dv``) [ms]."""
 
     def to_json(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
@@ -111,7 +138,7 @@ def phase_windows(contact_ms: np.ndarray, n_ctrl: int, tail_steps: int) -> dict:
         raise ValueError("the feed-forward hop has no stance")
     td, lo = int(idx[0]) // CONTROL_MS, int(idx[-1]) // CONTROL_MS + 1
     end = max(lo, n_ctrl - tail_steps)
-    return {"descent": (1, td), "stance": (td, lo), "ascent": (lo, end)}
+    return {"descent": (1, td), "stance": (td, lo), "ascent": (lo, end), "touchdown": int(idx[0]) / CONTROL_MS}
 
 
 def stride_throttle(
@@ -121,27 +148,30 @@ def stride_throttle(
     (STRIDE_INPUTS, in STRIDE_STEPS units) and, in the flight windows, the inner pitch loop against the reference
     shifted by the lean (descent) or ascent_pitch input; ``state`` from ``boundary_state`` at the step's start."""
     u = np.array(u_ff, np.float64)
-    dv = np.asarray(v, np.float64) * STRIDE_STEPS
+    ref = _row(model.reference, c)
+    dv = np.asarray(v, np.float64) * FP_STEPS[: len(v)]
     (d0, d1), (s0, s1), (a0, a1) = model.windows["descent"], model.windows["stance"], model.windows["ascent"]
     if s0 <= c < a1:
         u *= 1.0 + dv[0]
     if s0 <= c < s1:
         u += np.array([dv[1], -dv[1]])
+    if len(dv) > len(STRIDE_INPUTS) and s0 + BRAKE_WINDOW[0] <= c < s0 + BRAKE_WINDOW[1]:
+        u += dv[4]
+    if len(dv) > len(STRIDE_INPUTS) + 1 and d0 <= c < s0 + BRAKE_WINDOW[0]:
+        u += dv[5]
     if d0 <= c < d1 or a0 <= c < a1:
         offset = dv[2] if c < d1 else dv[3]
-        d = gains.pitch * (state[0] - model.reference[c, 0] - offset) + gains.pitch_rate * (
-            state[1] - model.reference[c, 1]
-        )
+        d = gains.pitch * (state[0] - ref[0] - offset) + gains.pitch_rate * (state[1] - ref[1])
         u += np.array([d, -d])  # front thrust lowers the pitch: a body pitched past its reference gets more of it
     return np.clip(u, 0.0, 1.0)
 
 
 def boundary_state(joint_q: np.ndarray, joint_qd: np.ndarray) -> np.ndarray:
-    """STATE_NAMES, v_z, roll [rad] and roll rate [rad/s] of a state (joint_q (8,), joint_qd (7,) as
+    """STATE_NAMES, v_z, roll [rad], roll rate [rad/s] and v_y [m/s] of a state (joint_q (8,), joint_qd (7,) as
     ``HopperSim.reset`` takes them)."""
     q, qd = np.asarray(joint_q, np.float64), np.asarray(joint_qd, np.float64)
     roll, pitch, _ = euler_zyx(q[3:7])
-    return np.array([pitch, qd[4], qd[0], q[2], qd[2], roll, qd[3]])
+    return np.array([pitch, qd[4], qd[0], q[2], qd[2], roll, qd[3], qd[1]])
 
 
 def with_roll_loop(
@@ -154,30 +184,46 @@ def with_roll_loop(
     (d0, d1), (a0, a1) = model.windows["descent"], model.windows["ascent"]
     u = np.asarray(pair, np.float64)[np.asarray(group)]
     if d0 <= c < d1 or a0 <= c < a1:
-        d = gains.roll * state[5] + gains.roll_rate * state[6]
+        ref = gains.roll_lean * state[7] if c < d1 else 0.0
+        d = gains.roll * (state[5] - ref) + gains.roll_rate * state[6]
         u = u - d * np.asarray(side)  # thrust at +y rolls the body positive: a body rolled positive gets less there
     return np.clip(u, 0.0, 1.0)
 
 
-def phase_step(c: int, c_touchdown: int | None, touchdown_ref: int) -> int:
+def phase_step(c: int, touchdown: float | None, touchdown_ref: float, interpolate: bool = False) -> float:
     """The feed-forward's control step at control step c of a MuJoCo hop: the time since the apex until the
-    touchdown (held at the step before the optimized hop's, ``touchdown_ref``, if the foot lands late), then the
-    time since the touchdown, from the optimized hop's: the stance pulse stays timed to the stance."""
-    if c_touchdown is None:
-        return min(c, touchdown_ref - 1)
-    return touchdown_ref + c - c_touchdown
+    touchdown (held at the step of the optimized hop's touchdown, ``touchdown_ref``, if the foot lands late), then
+    the time since the touchdown, from the optimized hop's: the stance pulse stays timed to the stance. Touchdowns
+    in control steps since the apex (``ApexHopper.hop``); ``interpolate``: shifted by the touchdown time itself (a
+    fractional step), else by whole steps (the control steps in which the two touchdowns fall)."""
+    if touchdown is None:
+        return min(c, math.floor(touchdown_ref))
+    if interpolate:
+        return touchdown_ref + c - touchdown
+    return math.floor(touchdown_ref) + c - math.floor(touchdown)
 
 
-def _one_hop(hopper, solution: HopSolution, s, omega_pair, throttle, windows: dict | None = None) -> dict:
+def _row(table: np.ndarray, k: float) -> np.ndarray:
+    """Row k of a per-control-step table, linearly interpolated at a fractional k, zero past its end."""
+    i = math.floor(k)
+    if i + 1 >= len(table):
+        return np.asarray(table[i]) if i < len(table) else np.zeros(table.shape[1:])
+    w = k - i
+    return np.asarray(table[i]) if w == 0.0 else (1.0 - w) * table[i] + w * table[i + 1]
+
+
+def _one_hop(
+    hopper, solution: HopSolution, s, omega_pair, throttle, windows: dict | None = None, interpolate: bool = False
+) -> dict:
     """One MuJoCo hop from the apex state s with ``throttle(k, u_ff, state)`` -> pair throttles (k the phase step,
     ``phase_step`` with the windows' touchdown, or the time since the apex without windows): its outputs
     (STRIDE_OUTPUTS) and the hop (``ApexHopper.hop``)."""
     u_ff = throttles(solution.x, solution.n_ctrl, np.array([0, 1]))
     hopper.reset(*start_state(s), omega_pair)
-    td = windows["stance"][0] + 1 if windows else None
+    td = windows["touchdown"] if windows else None
 
     def step(c, c_td, q, qd):
-        k = c if td is None else phase_step(c, c_td, td)
+        k = c if td is None else phase_step(c, c_td, td, interpolate)
         return throttle(k, _ff(u_ff, k), boundary_state(q, qd))
 
     hop = hopper.hop(step, 2 * solution.n_ctrl)
@@ -185,9 +231,49 @@ def _one_hop(hopper, solution: HopSolution, s, omega_pair, throttle, windows: di
     return {"y": np.concatenate([boundary_state(q, qd)[:4], [q[0] / hop["duration_s"]]]), "hop": hop}
 
 
-def _ff(u_ff: np.ndarray, c: int) -> np.ndarray:
-    """The feed-forward of control step c; zero past the optimized hop's end (a longer hop in MuJoCo)."""
-    return u_ff[c] if c < len(u_ff) else np.zeros(2)
+def _ff(u_ff: np.ndarray, c: float) -> np.ndarray:
+    """The feed-forward of control step c (interpolated at a fractional c); zero past the optimized hop's end (a
+    longer hop in MuJoCo)."""
+    return _row(u_ff, c)
+
+
+def base_model(solution: HopSolution, gains: StrideGains, hopper) -> StrideModel:
+    """The ``StrideModel`` without its map (A = B = 0): the optimized apex as s_star, and the phase windows and the
+    inner loop's reference from one feed-forward hop from it in MuJoCo (its outputs as y0)."""
+    from hopnewton.optimal.replay import apex_state
+
+    q0, qd0, om0 = apex_state(solution)
+    s_star = boundary_state(q0, qd0)[:4]
+    nominal = _one_hop(hopper, solution, s_star, om0, lambda c, u_ff, _s: u_ff)
+    hop = nominal["hop"]
+    n = max(hop["steps"], solution.n_ctrl)
+    rows = np.minimum(np.maximum(np.arange(n) * CONTROL_MS - 1, 0), len(hop["pitch"]) - 1)  # each step's start
+    rate = np.gradient(hop["pitch"], MOTOR_DT_S)
+    reference = np.column_stack([hop["pitch"][rows], rate[rows]])
+    reference[0] = s_star[:2]
+    windows = phase_windows(hop["contact"], solution.n_ctrl, gains.tail_steps)
+    y_star = np.concatenate([s_star, [solution.vx_cmd_m_s]])
+    zeros = np.zeros((len(STRIDE_OUTPUTS), len(STATE_NAMES)))
+    return StrideModel(s_star, y_star, nominal["y"], zeros, zeros.copy(), windows, reference)
+
+
+def controlled_step(solution: HopSolution, v: np.ndarray, model: StrideModel, gains: StrideGains, hopper):
+    """The throttle function of one hop for ``ApexHopper.hop`` (or ``hop_batch``) under the inputs v: the
+    feed-forward at the phase step (``phase_step``), ``stride_throttle``'s inputs and inner loop, the roll loop."""
+    u_ff = throttles(solution.x, solution.n_ctrl, np.array([0, 1]))
+    td_ref = model.windows["touchdown"]
+
+    def step(c, touchdown, q, qd):
+        k, state = phase_step(c, touchdown, td_ref, gains.interpolate), boundary_state(q, qd)
+        pair = stride_throttle(k, _ff(u_ff, k), state, v, model, gains)
+        return with_roll_loop(pair, k, state, model, gains, hopper.group, hopper.side)
+
+    return step
+
+
+def hop_outputs(q: np.ndarray, qd: np.ndarray, duration_s: float) -> np.ndarray:
+    """STRIDE_OUTPUTS of a hop from x = 0 that ended at the state (q, qd) after ``duration_s``."""
+    return np.concatenate([boundary_state(q, qd)[:4], [q[0] / duration_s]])
 
 
 def fit_stride_model(
@@ -200,25 +286,14 @@ def fit_stride_model(
 
     gains = gains or StrideGains()
     hopper = hopper or ApexHopper(device)
-    q0, qd0, om0 = apex_state(solution)
-    s_star = boundary_state(q0, qd0)[:4]
-    nominal = _one_hop(hopper, solution, s_star, om0, lambda c, u_ff, _s: u_ff)
-    hop = nominal["hop"]
-    n = max(hop["steps"], solution.n_ctrl)
-    rows = np.minimum(np.maximum(np.arange(n) * CONTROL_MS - 1, 0), len(hop["pitch"]) - 1)  # each step's start
-    rate = np.gradient(hop["pitch"], MOTOR_DT_S)
-    reference = np.column_stack([hop["pitch"][rows], rate[rows]])
-    reference[0] = s_star[:2]
-    windows = phase_windows(hop["contact"], solution.n_ctrl, gains.tail_steps)
-    y_star = np.concatenate([s_star, [solution.vx_cmd_m_s]])
-    model = StrideModel(s_star, y_star, nominal["y"], np.zeros((5, 4)), np.zeros((5, 4)), windows, reference)
+    om0 = apex_state(solution)[2]
+    model = base_model(solution, gains, hopper)
+    s_star, y_star = model.s_star, model.y_star
 
     def run(s: np.ndarray, v: np.ndarray) -> np.ndarray:
-        def throttle(c, u, st):
-            pair = stride_throttle(c, u, st, v, model, gains)
-            return with_roll_loop(pair, c, st, model, gains, hopper.group, hopper.side)
-
-        return _one_hop(hopper, solution, s, om0, throttle, windows)["y"]
+        hopper.reset(*start_state(s), om0)
+        hop = hopper.hop(controlled_step(solution, v, model, gains, hopper), 2 * solution.n_ctrl)
+        return hop_outputs(*hopper.state()[:2], hop["duration_s"])
 
     zero = np.zeros(len(STRIDE_INPUTS))
     y0 = run(s_star, zero)  # the inner loop against its own reference
@@ -238,15 +313,25 @@ def stride_inputs(model: StrideModel, s: np.ndarray, gains: StrideGains) -> np.n
     docstring."""
     from scipy.optimize import lsq_linear
 
-    if gains.max_input == 0.0:  # the feed-forward alone
-        return np.zeros(len(STRIDE_INPUTS))
+    v_star = np.asarray(model.v_star, np.float64)
+    if gains.max_input == 0.0:  # the feed-forward alone (and the fixed point's inputs)
+        return v_star.copy()
+    ds = np.asarray(s) - model.s_star
+    if model.gain is not None:
+        v = v_star - gains.feedback * (np.asarray(model.gain) @ ds)
+        if model.arrival is not None:
+            from hopnewton.optimal.fixed_point import phase_rule
+
+            v = phase_rule(model.arrival, ds, v - v_star) + v_star
+        return np.clip(v, -gains.max_input, gains.max_input)
     target = model.y_star - np.array([0.0, 0.0, 0.0, gains.apex_margin_m, 0.0])
-    predicted = model.y0 - target + gains.feedback * (model.a @ (np.asarray(s) - model.s_star))
+    predicted = model.y0 - target + gains.feedback * (model.a @ ds)
     w = 1.0 / OUTPUT_SCALES
-    n = len(STRIDE_INPUTS)
+    n = model.b.shape[1]
     lhs = np.vstack([w[:, None] * model.b, math.sqrt(gains.damping) * np.eye(n)])
     rhs = np.concatenate([-w * predicted, np.zeros(n)])
-    return lsq_linear(lhs, rhs, bounds=(-gains.max_input, gains.max_input)).x
+    bounds = (-gains.max_input - v_star, gains.max_input - v_star)
+    return v_star + lsq_linear(lhs, rhs, bounds=bounds).x
 
 
 def closed_loop(
@@ -266,20 +351,15 @@ def closed_loop(
     gains = gains or StrideGains()
     hopper = ApexHopper(device)
     model = model or fit_stride_model(solution, gains, hopper, device, log)
-    u_ff = throttles(solution.x, solution.n_ctrl, np.array([0, 1]))
-    hopper.reset(*apex_state(solution))
+    if model.omega0 is None:
+        hopper.reset(*apex_state(solution))
+    else:  # a fixed point's apex
+        hopper.reset(*start_state(model.s_star), model.omega0)
     per_hop, traces = [], []
-    td = model.windows["stance"][0] + 1
     for _ in range(hops):
         start = hopper.state()
         v = stride_inputs(model, boundary_state(*start[:2])[:4], gains)
-
-        def step(c, c_td, q, qd, v=v):
-            k, state = phase_step(c, c_td, td), boundary_state(q, qd)
-            pair = stride_throttle(k, _ff(u_ff, k), state, v, model, gains)
-            return with_roll_loop(pair, k, state, model, gains, hopper.group, hopper.side)
-
-        hop = hopper.hop(step, 2 * solution.n_ctrl)
+        hop = hopper.hop(controlled_step(solution, v, model, gains, hopper), 2 * solution.n_ctrl)
         end = hopper.state()
         residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)
         per_hop.append(
