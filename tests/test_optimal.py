@@ -129,6 +129,7 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         (["--restore-steps", "-1"], "--restore-steps must be in [0, 100]"),
         (["--closed-loop-hops", "-1"], "--closed-loop-hops must be in [0, 100]"),
         (["--closed-loop-hops", "two"], "invalid int value"),
+        (["--fixed-point"], "--fixed-point needs --closed-loop-hops N > 0"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):
@@ -479,3 +480,96 @@ def test_the_stride_controller_holds_a_toy_hop_that_drifts_open_loop():
     assert all(h["duration_s"] > 0.5 * sol.period_s for h in closed["per_hop"])
     assert closed["per_hop"][1]["inputs"][0] > 0.0  # a stronger stance pulse
     assert closed["mean_power_w"] > open_loop["mean_power_w"]
+
+
+def _toy_hop():
+    """The low in-place hop from the heuristic start (not optimized; its apex sinks open loop)."""
+    from hopnewton.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
+
+    z = 0.25
+    n = control_steps(passive_period_s(z))
+    return HopSolution(0.0, z, n, initial_guess(n, z, 0.0), 1.0, np.zeros(10), 0.0, 0.0, 0, 0.0)
+
+
+def test_phase_rule_moves_the_arrival_to_the_fixed_points_phase():
+    """The descent input puts the predicted arrival on the fixed point's phase: to the nearest such time (at most
+    half a millisecond away), or a millisecond later where the nearest would need a negative descent input (clipped
+    away on a descent without feed-forward); nothing where the descent input does not move the arrival."""
+    from hopnewton.optimal.fixed_point import DESCENT, phase_rule
+
+    arrival = {"ds": [0.0, 0.0, 0.0, 500.0], "dv": [0.0, 0.0, 0.3, 0.0, 0.0, 2.0], "v_star": 1.0}
+    h = np.asarray(arrival["dv"])
+    for dz, lean in [(0.0004, 0.0), (-0.0007, 1.0), (0.0013, -2.0)]:
+        ds, dv = np.array([0.0, 0.0, 0.0, dz]), np.array([0.0, 0.0, lean, 0.0, 0.0, 0.0])
+        out = phase_rule(arrival, ds, dv)
+        shift = 500.0 * dz + h @ out
+        assert abs(shift - round(shift)) < 1e-9 and abs(shift - (500.0 * dz + h @ dv)) <= 0.5 + 1e-9
+        np.testing.assert_allclose(np.delete(out, DESCENT), np.delete(dv, DESCENT))
+    low = dict(arrival, v_star=0.0)  # no room below: the next phase, later
+    out = phase_rule(low, np.array([0.0, 0.0, 0.0, 0.0004]), np.zeros(6))
+    assert out[DESCENT] >= 0.0 and 500.0 * 0.0004 + h @ out == pytest.approx(1.0)
+    flat = dict(arrival, dv=[0.0] * 6)
+    np.testing.assert_allclose(phase_rule(flat, np.array([0.0, 0.0, 0.0, 0.0004]), np.ones(6)), np.ones(6))
+
+
+def test_stride_inputs_with_a_gain_feed_back_around_the_fixed_points_inputs():
+    """With a gain (the LQR path): v = v* - K (s - s*) within +-max_input; v* itself at s*, and with max_input = 0."""
+    from hopnewton.optimal.closed_loop import StrideGains, stride_inputs
+
+    model = _stride_model()
+    model.v_star = np.array([1.0, -0.5, 0.2, 0.0])
+    model.gain = np.arange(16.0).reshape(4, 4) / 10.0
+    ds = np.array([0.01, -0.1, 0.02, 0.001])
+    np.testing.assert_allclose(stride_inputs(model, model.s_star, StrideGains()), model.v_star)
+    np.testing.assert_allclose(stride_inputs(model, model.s_star + ds, StrideGains()), model.v_star - model.gain @ ds)
+    assert np.all(np.abs(stride_inputs(model, model.s_star + 100 * ds, StrideGains(max_input=2.0))) <= 2.0)
+    np.testing.assert_allclose(stride_inputs(model, model.s_star + ds, StrideGains(max_input=0.0)), model.v_star)
+
+
+def test_hop_batch_runs_each_env_as_its_own_hop():
+    """Two envs of one batched ApexHopper, from different apexes and with different inputs, run different hops, and
+    the second ends where a single-env hop from its apex with its inputs ends (same state, energy, duration), with
+    the foot's arrival between the last millisecond above the ground and the first at or below it."""
+    from hopnewton.optimal.apex_hops import ApexHopper, start_state
+    from hopnewton.optimal.closed_loop import StrideGains, base_model, controlled_step
+    from hopnewton.optimal.replay import apex_state
+
+    sol, gains = _toy_hop(), StrideGains(interpolate=True)
+    batch = ApexHopper(num_envs=2)
+    model = base_model(sol, gains, batch)
+    om = apex_state(sol)[2]
+    starts = [model.s_star, model.s_star + np.array([0.01, 0.0, 0.05, 0.003])]
+    inputs = [np.zeros(6), np.array([2.0, 1.0, 0.0, 0.0, 1.0, 1.0])]
+    states = [start_state(s) for s in starts]
+    batch.reset(np.stack([q for q, _ in states]), np.stack([qd for _, qd in states]), om)
+    hops = batch.hop_batch([controlled_step(sol, v, model, gains, batch) for v in inputs], 2 * sol.n_ctrl)
+    single = ApexHopper()
+    for (q, qd), v, h in list(zip(states, inputs, hops, strict=True))[1:]:  # the perturbed one, with inputs
+        single.reset(q, qd, om)
+        ref = single.hop(controlled_step(sol, v, model, gains, single), 2 * sol.n_ctrl)
+        q1, qd1, _ = single.state()
+        assert h["apex"] and ref["apex"] and h["duration_s"] == ref["duration_s"]
+        np.testing.assert_allclose(h["q"], q1, atol=1e-6)
+        np.testing.assert_allclose(h["qd"], qd1, atol=1e-5)
+        assert h["energy_j"] == pytest.approx(ref["energy_j"], rel=1e-5)
+        k = int(h["arrival_ms"])  # the first millisecond with the foot at or below the ground, 0-based
+        foot = ref["foot_height_m"]
+        assert foot[k] <= 0.0 < foot[k - 1] and np.all(foot[: k - 1] > 0.0)
+    assert hops[0]["energy_j"] != pytest.approx(hops[1]["energy_j"], rel=1e-3)
+
+
+def test_fixed_point_iteration_sets_the_touchdown_phase_and_lowers_the_residual():
+    """The MuJoCo fixed point on the toy hop (its apex sinks by three units a hop, its foot lands at phase 0.49 of
+    MuJoCo's step against the target 0.75): the descent input moves the arrival onto the target phase first, then
+    a Levenberg-Marquardt step lowers the height residual; the worst of the residuals it solves falls by a third."""
+    from hopnewton.optimal.fixed_point import PERIODIC, FixedPointConfig, find_fixed_point
+
+    _model, history = find_fixed_point(_toy_hop(), cfg=FixedPointConfig(iterations=3, batch=10))
+
+    def worst(h):
+        return max(abs(v) for v in list(h["residual"].values())[: PERIODIC + 1])
+
+    first, last = history[0], history[-1]
+    assert abs(first["residual"]["phase"]) > 2.0 and abs(last["residual"]["phase"]) < 0.5, history
+    assert abs(last["residual"]["z"]) < abs(first["residual"]["z"]) - 0.1
+    assert worst(last) < 0.67 * worst(first)

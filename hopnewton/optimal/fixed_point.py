@@ -53,6 +53,9 @@ in ``compression_speed_scale``; the power over the floor in ``power_scale_w`` (t
 PERIODIC = 5
 """The first PERIODIC of FP_RESIDUALS are the periodicity residuals."""
 DESCENT = FP_INPUTS.index("descent")
+DESCENT_SLACK = 0.05
+"""A descent input this far below zero is taken as zero by ``phase_rule`` (the arrival then off by at most
+0.05 ms) rather than moved a millisecond later."""
 FP_GAINS = StrideGains(pitch=1.0, pitch_rate=0.1, roll_lean=0.5, interpolate=True)
 """The inner loops of the fixed-point path: the pitch loop 6.7x and 5x stiffer than ``StrideGains``'s (at the headline
 hop, the next apex then moves by under 1 unit for apex pitches within +-5 mrad away from the phase's jumps, where
@@ -191,9 +194,10 @@ def find_fixed_point(
         omega0 = hops[0]["omega_pair"]  # the tail is unpowered: the rotor speeds converge in one hop
         if np.max(np.abs(r0[: PERIODIC + 1])) < cfg.tolerance or it == cfg.iterations:
             break
-        if abs(r0[iphase]) * cfg.phase_scale > 0.2:  # far from the phase: move it alone (the rest may jump)
+        h_d = jac[iphase, 3 + DESCENT] * cfg.phase_scale  # [ms per input unit]
+        if abs(r0[iphase]) * cfg.phase_scale > 0.2 and h_d > 0.0:  # far from the phase: move it alone
             p = p.copy()
-            p[3 + DESCENT] -= r0[iphase] / jac[iphase, 3 + DESCENT]
+            p[3 + DESCENT] = _descent(p[3 + DESCENT], -r0[iphase] * cfg.phase_scale, h_d)
             continue
         p = _lm_step(hopper, solution, model, gains, p, r0, jac, s_opt, omega0, cfg)
         if p is None:
@@ -237,13 +241,27 @@ def _lm_step(hopper, solution, model, gains, p, r0, jac, s_opt, omega0, cfg) -> 
     return trials[best] if costs[best] < float(np.sum(r0**2)) else None
 
 
+def _descent(v_d: float, shift_ms: float, h_d: float) -> float:
+    """The descent input that moves the arrival by shift_ms, or by a millisecond more (the same phase) where that
+    would need a negative input: on a feed-forward that is zero in the descent, a negative one is clipped away."""
+    v = v_d + shift_ms / h_d
+    if v >= -DESCENT_SLACK:  # a float32 start a hair off s* must not move the arrival by a whole millisecond
+        return max(v, 0.0)
+    return v_d + (shift_ms + math.ceil(-v * h_d)) / h_d
+
+
 def phase_rule(arrival: dict, ds: np.ndarray, dv: np.ndarray) -> np.ndarray:
     """The inputs dv (from v*) with the "descent" input changed so that the predicted arrival t* + G ds + H dv moves
-    to the nearest time of the fixed point's phase (t* + an integer number of ms): by at most half a millisecond."""
+    to the nearest time of the fixed point's phase (t* + an integer number of ms): by at most half a millisecond, or
+    to the next one where the nearest would need a negative descent input (``_descent``; ``arrival["v_star"]``: the
+    fixed point's descent input). Unchanged where the descent input does not move the arrival."""
     g, h = np.asarray(arrival["ds"]), np.asarray(arrival["dv"])
-    shift = float(g @ ds + h @ dv)  # predicted arrival - t* [ms]
     out = np.array(dv, np.float64)
-    out[DESCENT] += (round(shift) - shift) / h[DESCENT]
+    if h[DESCENT] <= 0.0:
+        return out
+    shift = float(g @ ds + h @ dv)  # predicted arrival - t* [ms]
+    v_star = float(arrival.get("v_star", 0.0))
+    out[DESCENT] = _descent(v_star + out[DESCENT], round(shift) - shift, h[DESCENT]) - v_star
     return out
 
 
@@ -279,7 +297,12 @@ def fixed_point_model(
         return (y[:half] - y[half:]).T / (2 * steps), (t[:half] - t[half:]) / (2 * steps), all(h["ok"] for h in hops)
 
     raw, dt, ok_raw = central(deltas + [-d for d in deltas])
-    arrival = {"t_ms": history[-1]["arrival_ms"], "ds": dt[:ns].tolist(), "dv": dt[ns:].tolist()}
+    arrival = {
+        "t_ms": history[-1]["arrival_ms"],
+        "ds": dt[:ns].tolist(),
+        "dv": dt[ns:].tolist(),
+        "v_star": float(model.v_star[DESCENT]),
+    }
     held = [np.concatenate([d[:ns], phase_rule(arrival, d[:ns], d[ns:])]) for d in deltas]
     held_m = [np.concatenate([-d[:ns], phase_rule(arrival, -d[:ns], -d[ns:])]) for d in deltas]
     phase_map, _, ok_held = central(held + held_m)

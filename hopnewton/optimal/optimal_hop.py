@@ -64,6 +64,10 @@ class OptimalArgs:
     closed_loop_hops: int = 0
     """Hops of the closed-loop MuJoCo check (hopnewton.optimal.closed_loop: the stride controller, its one-hop model
     measured in MuJoCo first) after each solved hop, or of the --replot hop (0: none)."""
+    fixed_point: bool = False
+    """With --closed-loop-hops: the closed loop around MuJoCo's own fixed point near the optimized hop instead of the
+    stride controller (hopnewton.optimal.fixed_point: the fixed point of the one-hop map with the touchdown phase,
+    the phase rule, the LQR on the map there, FP_GAINS' inner loops)."""
     policy: str | None = None
     """A checkpoint (or run folder) whose rollout at the command is drawn beside the optimal hop."""
     out: Path | None = None
@@ -114,6 +118,7 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--restore-steps", type=int, help=f"residual-only LM steps where not periodic ({d.restore_steps})")
     p.add_argument("--replay-hops", type=int, help=f"hops of the MuJoCo replay (default {d.replay_hops})")
     p.add_argument("--closed-loop-hops", type=int, help="hops of the closed-loop MuJoCo check (default: none)")
+    p.add_argument("--fixed-point", action="store_true", help="with --closed-loop-hops: around MuJoCo's fixed point")
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
@@ -138,6 +143,8 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError("--iters and --replay-hops must be at least 1")
     if not 0 <= args.closed_loop_hops <= 100:
         raise OptimalError(f"--closed-loop-hops must be in [0, 100], got {args.closed_loop_hops}")
+    if args.fixed_point and args.closed_loop_hops == 0:
+        raise OptimalError("--fixed-point needs --closed-loop-hops N > 0")
     if not 0 <= args.stall_rounds <= 10:
         raise OptimalError(f"--stall-rounds must be in [0, 10], got {args.stall_rounds}")
     if not 0 <= args.restore_steps <= 100:
@@ -276,10 +283,21 @@ def replot(args: OptimalArgs) -> tuple[Path, str]:
 
 
 def closed_loop_check(sol, args: OptimalArgs, log=print) -> dict:
-    """``args.closed_loop_hops`` hops of the optimized hop in MuJoCo under the stride controller; logs one line."""
+    """``args.closed_loop_hops`` hops of the optimized hop in MuJoCo under the stride controller, or with
+    ``args.fixed_point`` around MuJoCo's own fixed point (its report in the summary's ``fixed_point``); logs one
+    line."""
     from hopnewton.optimal.closed_loop import closed_loop
 
-    out = closed_loop(sol, args.closed_loop_hops, device=args.device, log=log)
+    if args.fixed_point:
+        from hopnewton.optimal.fixed_point import FP_GAINS, fixed_point_model
+
+        model, report = fixed_point_model(sol, device=args.device, log=log)
+        out = closed_loop(sol, args.closed_loop_hops, FP_GAINS, args.device, model)
+        out["summary"]["fixed_point"] = report
+        fp = report["fixed_point"]
+        log(f"  fixed point: {fp['worst_periodic_units']:.3f} units, {fp['power_w']:.4f} W")
+    else:
+        out = closed_loop(sol, args.closed_loop_hops, device=args.device, log=log)
     s = out["summary"]
     worst = ", ".join(f"{r:.2f}" for r in s["max_scaled_residual_per_hop"])
     log(

@@ -1,11 +1,12 @@
 # ruff: noqa: E402  (warp.config is set before the hopnewton imports)
-"""A floor table's cell (FILE V Z HOPS [BRAKE]) in MuJoCo around MuJoCo's own fixed point: the Levenberg-Marquardt fixed
-point of the one-hop map with the touchdown phase (``fixed_point.find_fixed_point``, from the optimized apex and the
-feed-forward, the brake input starting at BRAKE units, default 0; with BRAKE > 0 the compression residual is on: the
-leg kept off its end-stop, ``FixedPointConfig(compression_speed_scale=0.05)``), the map there by central differences
-and its eigenvalues, the LQR gain, then HOPS hops under three controllers: the fixed point's inputs alone, the
-touchdown-phase rule alone, the phase rule with the LQR; the record goes to fixed_point_<V>_<Z>.json beside this
-script."""
+"""A floor table's cell (FILE V Z HOPS [BRAKE [PITCH PITCH_RATE]]) in MuJoCo around MuJoCo's own fixed point: the
+Levenberg-Marquardt fixed point of the one-hop map with the touchdown phase (``fixed_point.find_fixed_point``, from
+the optimized apex and the feed-forward, the brake input starting at BRAKE units, default 0; with BRAKE > 0 the
+compression residual is on: the leg kept off its end-stop, ``FixedPointConfig(compression_speed_scale=0.05)``), the
+map there by central differences and its eigenvalues, the LQR gain, then HOPS hops under three controllers: the fixed
+point's inputs alone, the touchdown-phase rule alone, the phase rule with the LQR; the record goes to
+fixed_point_<V>_<Z>.json beside this script (with PITCH PITCH_RATE, the inner pitch loop's gains instead of
+FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name)."""
 
 import json
 import sys
@@ -26,6 +27,8 @@ from hopnewton.optimal.problem import RESIDUAL_SCALES
 np.set_printoptions(linewidth=160, precision=3, suppress=True)
 vx, z, hops = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 brake = float(sys.argv[5]) if len(sys.argv) > 5 else 0.0
+gains = FP_GAINS if len(sys.argv) <= 6 else replace(FP_GAINS, pitch=float(sys.argv[6]), pitch_rate=float(sys.argv[7]))
+tag = "" if len(sys.argv) <= 6 else f"_pitch{sys.argv[6]}_{sys.argv[7]}"
 data = json.load(open(sys.argv[1]))
 cell = next(c for c in data["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
 sol = solution_from_record(cell)
@@ -36,7 +39,8 @@ t0 = time.perf_counter()
 start = np.zeros(len(FP_UNKNOWNS))
 start[FP_UNKNOWNS.index("brake")] = brake
 cfg = FixedPointConfig(compression_speed_scale=0.05 if brake > 0 else 0.0)
-model, report = fixed_point_model(sol, cfg=cfg, log=print, start=start)
+print(f"inner pitch loop: {gains.pitch:g} per rad, {gains.pitch_rate:g} per rad/s")
+model, report = fixed_point_model(sol, gains, cfg, log=print, start=start)
 print(f"fixed point and map: {time.perf_counter() - t0:.0f} s")
 print("A, descent input fixed (apex state, residual units per unit):\n", np.array(report["a_raw_units"]))
 print("A under the phase rule:\n", np.array(report["a_units"]))
@@ -45,7 +49,6 @@ ev, vec = np.linalg.eig(np.array(report["a_units"]))
 for e, v in zip(ev, vec.T, strict=True):
     print(f"  eigenvalue {e:.3f} (|{abs(e):.3f}|), eigenvector (pitch, pitch rate, v_x, z) {np.round(v, 2)}")
 print("LQR gain (input units per residual unit):\n", np.array(report["gain_units"]))
-gains = FP_GAINS
 runs = {}
 for name, g in [
     ("fixed point's inputs alone", replace(gains, max_input=0.0)),
@@ -66,6 +69,6 @@ for name, g in [
             f"  hop {k + 1}: worst {h['max_scaled_residual']:.2f} units ({RESIDUAL_NAMES[int(np.argmax(np.abs(r)))]}), "
             f"{h['mean_power_w']:.4f} W, {h['duration_s']:.3f} s, inputs {np.round(h['inputs'], 2).tolist()}"
         )
-out = Path(__file__).with_name(f"fixed_point_{vx:g}_{z:g}{'_brake' if brake > 0 else ''}.json")
+out = Path(__file__).with_name(f"fixed_point_{vx:g}_{z:g}{'_brake' if brake > 0 else ''}{tag}.json")
 out.write_text(json.dumps({"command": " ".join(sys.argv), "report": report, "runs": runs}, indent=1, default=jsonable))
 print(f"wrote {out.name}")

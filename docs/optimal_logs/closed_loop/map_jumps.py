@@ -42,7 +42,8 @@ for d in dz[k : k + 2]:
     single.reset(*start_state(model.s_star + [0, 0, 0, d]), om)
     tr.append(single.hop(controlled_step(sol, zero, model, gains, single), 2 * sol.n_ctrl))
 a, b = tr
-first = int(np.flatnonzero(a["contact"] + b["contact"])[0])
+n = min(len(a["contact"]), len(b["contact"]))
+first = int(np.flatnonzero(a["contact"][:n] + b["contact"][:n])[0])
 print("  ms: foot height above the ground [mm], leg compression [mm], v_z [m/s] (hop a | hop b)")
 for i in range(first - 3, first + 8):
     print(
