@@ -1,12 +1,13 @@
 # ruff: noqa: E402  (warp.config is set before the hopnewton imports)
-"""A floor table's cell (FILE V Z HOPS [BRAKE [PITCH PITCH_RATE]]) in MuJoCo around MuJoCo's own fixed point: the
-Levenberg-Marquardt fixed point of the one-hop map with the touchdown phase (``fixed_point.find_fixed_point``, from
-the optimized apex and the feed-forward, the brake input starting at BRAKE units, default 0; with BRAKE > 0 the
+"""A floor table's cell (FILE V Z HOPS [BRAKE [PITCH PITCH_RATE [DESCENT]]]) in MuJoCo around MuJoCo's own fixed point:
+the Levenberg-Marquardt fixed point of the one-hop map with the touchdown phase (``fixed_point.find_fixed_point``,
+from the optimized apex and the feed-forward, the brake input starting at BRAKE units, default 0; with BRAKE > 0 the
 compression residual is on: the leg kept off its end-stop, ``FixedPointConfig(compression_speed_scale=0.05)``), the
 map there by central differences and its eigenvalues, the LQR gain, then HOPS hops under three controllers: the fixed
 point's inputs alone, the touchdown-phase rule alone, the phase rule with the LQR; the record goes to
 fixed_point_<V>_<Z>.json beside this script (with PITCH PITCH_RATE, the inner pitch loop's gains instead of
-FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name)."""
+FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name; with DESCENT, the descent input starting there, and
+_descent<DESCENT> in the name)."""
 
 import json
 import sys
@@ -29,6 +30,8 @@ vx, z, hops = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 brake = float(sys.argv[5]) if len(sys.argv) > 5 else 0.0
 gains = FP_GAINS if len(sys.argv) <= 6 else replace(FP_GAINS, pitch=float(sys.argv[6]), pitch_rate=float(sys.argv[7]))
 tag = "" if len(sys.argv) <= 6 else f"_pitch{sys.argv[6]}_{sys.argv[7]}"
+descent = float(sys.argv[8]) if len(sys.argv) > 8 else 0.0
+tag += f"_descent{sys.argv[8]}" if len(sys.argv) > 8 else ""
 data = json.load(open(sys.argv[1]))
 cell = next(c for c in data["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
 sol = solution_from_record(cell)
@@ -38,6 +41,7 @@ print(
 t0 = time.perf_counter()
 start = np.zeros(len(FP_UNKNOWNS))
 start[FP_UNKNOWNS.index("brake")] = brake
+start[FP_UNKNOWNS.index("descent")] = descent
 cfg = FixedPointConfig(compression_speed_scale=0.05 if brake > 0 else 0.0)
 print(f"inner pitch loop: {gains.pitch:g} per rad, {gains.pitch_rate:g} per rad/s")
 model, report = fixed_point_model(sol, gains, cfg, log=print, start=start)
