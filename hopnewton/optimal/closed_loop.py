@@ -56,6 +56,13 @@ BRAKE_WINDOW = (-2, 4)
 """Control steps of the brake around the optimized hop's touchdown step (the rotor lag is 2.3 steps)."""
 
 
+def check_non_negative(cfg) -> None:
+    """Raise ValueError naming the first field of the dataclass ``cfg`` that is not a non-negative finite number."""
+    for name, value in asdict(cfg).items():
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{type(cfg).__name__}.{name} must be a non-negative finite number, got {value!r}")
+
+
 @dataclass(frozen=True)
 class StrideGains:
     """How the stride controller trades the residuals against the size of its inputs."""
@@ -91,9 +98,7 @@ class StrideGains:
     moves the whole stance pulse by 10 ms (``phase_step``)."""
 
     def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"StrideGains.{name} must be a non-negative finite number, got {value!r}")
+        check_non_negative(self)
 
 
 @dataclass

@@ -38,6 +38,7 @@ from hopnewton.optimal.closed_loop import (
     StrideGains,
     StrideModel,
     base_model,
+    check_non_negative,
     controlled_step,
     hop_outputs,
 )
@@ -96,9 +97,7 @@ class FixedPointConfig:
     """Envs of the batched hopper."""
 
     def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"FixedPointConfig.{name} must be a non-negative finite number, got {value!r}")
+        check_non_negative(self)
         if self.batch < 1 or min(self.state_step, self.input_step, self.phase_scale) <= 0.0 or self.phase >= 1.0:
             raise ValueError("FixedPointConfig: batch >= 1, positive steps and phase scale, phase in [0, 1)")
 
