@@ -20,9 +20,10 @@ steps, with one host sync.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import ClassVar
+
+from hopnewton.fields import check_numbers
 
 
 @dataclass
@@ -67,15 +68,7 @@ class CommandCurriculum:
     0.006 times per env-second in training, under the contact and mass randomization)."""
 
     def validate(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool):
-                continue
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"curriculum.{f.name} must be a non-negative finite number, got {value!r}")
-        for name in ("step_vx", "min_samples", "check_every_steps"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"curriculum.{name} must be positive, got {getattr(self, name)!r}")
+        check_numbers(self, positive=("step_vx", "min_samples", "check_every_steps"), prefix="curriculum")
         for name in ("min_samples", "check_every_steps"):
             if isinstance(getattr(self, name), bool) or int(getattr(self, name)) != getattr(self, name):
                 raise ValueError(f"curriculum.{name} must be an integer, got {getattr(self, name)!r}")

@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from hopnewton.fields import check_numbers
+
 NUM_ROTORS = wp.constant(4)
 
 
@@ -64,14 +66,9 @@ class MotorConfig:
     """Dynamic friction and iron loss coefficient [A/(rad/s)]."""
 
     def __post_init__(self) -> None:
-        for name in ("v_bat", "r_mtr", "r_dson", "tau_s", "kv_rpm_per_v", "k_t", "k_f", "k_m", "omega_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"MotorConfig.{name} must be a positive finite number, got {value!r}")
-        for name in ("i_static", "d_v"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"MotorConfig.{name} must be a non-negative finite number, got {value!r}")
+        check_numbers(
+            self, positive=("v_bat", "r_mtr", "r_dson", "tau_s", "kv_rpm_per_v", "k_t", "k_f", "k_m", "omega_max")
+        )
 
     @property
     def r_total(self) -> float:

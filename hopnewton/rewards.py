@@ -12,13 +12,14 @@ Inputs are per env and in the world frame unless named ``_b``: ``pos_w`` is the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 import warp as wp
 
 from hopnewton import G
+from hopnewton.fields import check_numbers
 from hopnewton.motor import NUM_ROTORS
 
 TERM_NAMES: tuple[str, ...] = (
@@ -98,13 +99,7 @@ class RewardConfig:
     dipping by the compression energy. The paper's eq. (5) has no spring term (False)."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not np.isfinite(value) or value < 0.0:
-                raise ValueError(f"RewardConfig.{f.name} must be a non-negative finite number, got {value!r}")
-        for name in ("lambda_e", "sigma_v"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"RewardConfig.{name} must be positive, got {getattr(self, name)!r}")
+        check_numbers(self, positive=("lambda_e", "sigma_v"))
 
     @classmethod
     def paper(cls) -> RewardConfig:

@@ -9,7 +9,7 @@ import pytest
 from hopnewton import REPO_ROOT
 
 LAYERS = {
-    0: ("__init__", "cli", "outputs", "limits", "graph"),  # plumbing: no physics
+    0: ("__init__", "cli", "outputs", "limits", "graph", "fields"),  # plumbing: no physics
     1: ("model", "motor", "analytic", "sim"),  # the hopper and its physics
     2: ("observations", "rewards", "curriculum", "env_config", "env_kernels", "env"),  # the MDP and its VecEnv
     3: ("tasks",),  # the task registry (tasks/, outside the package)

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from hopnewton.fields import check_numbers
 from hopnewton.metrics import euler_zyx
 from hopnewton.optimal.apex_hops import start_state
 from hopnewton.optimal.kernels import RESIDUAL_NAMES
@@ -54,13 +55,6 @@ FP_STEPS = np.array([*STRIDE_STEPS, 0.02, 0.01])
 """One unit of each of FP_INPUTS: STRIDE_STEPS, then 0.02 and 0.01 throttle."""
 BRAKE_WINDOW = (-2, 4)
 """Control steps of the brake around the optimized hop's touchdown step (the rotor lag is 2.3 steps)."""
-
-
-def check_non_negative(cfg) -> None:
-    """Raise ValueError naming the first field of the dataclass ``cfg`` that is not a non-negative finite number."""
-    for name, value in asdict(cfg).items():
-        if not (math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"{type(cfg).__name__}.{name} must be a non-negative finite number, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -98,7 +92,7 @@ class StrideGains:
     moves the whole stance pulse by 10 ms (``phase_step``)."""
 
     def __post_init__(self) -> None:
-        check_non_negative(self)
+        check_numbers(self)
 
 
 @dataclass
@@ -156,16 +150,18 @@ def stride_throttle(
     ref = _row(model.reference, c)
     dv = np.asarray(v, np.float64) * FP_STEPS[: len(v)]
     (d0, d1), (s0, s1), (a0, a1) = model.windows["descent"], model.windows["stance"], model.windows["ascent"]
+    pulse, stance_diff, lean, ascent_pitch = dv[: len(STRIDE_INPUTS)]  # STRIDE_INPUTS, in its order
     if s0 <= c < a1:
-        u *= 1.0 + dv[0]
+        u *= 1.0 + pulse
     if s0 <= c < s1:
-        u += np.array([dv[1], -dv[1]])
-    if len(dv) > len(STRIDE_INPUTS) and s0 + BRAKE_WINDOW[0] <= c < s0 + BRAKE_WINDOW[1]:
-        u += dv[4]
-    if len(dv) > len(STRIDE_INPUTS) + 1 and d0 <= c < s0 + BRAKE_WINDOW[0]:
-        u += dv[5]
+        u += np.array([stance_diff, -stance_diff])
+    brake, descent = FP_INPUTS.index("brake"), FP_INPUTS.index("descent")
+    if len(dv) > brake and s0 + BRAKE_WINDOW[0] <= c < s0 + BRAKE_WINDOW[1]:
+        u += dv[brake]
+    if len(dv) > descent and d0 <= c < s0 + BRAKE_WINDOW[0]:
+        u += dv[descent]
     if d0 <= c < d1 or a0 <= c < a1:
-        offset = dv[2] if c < d1 else dv[3]
+        offset = lean if c < d1 else ascent_pitch
         d = gains.pitch * (state[0] - ref[0] - offset) + gains.pitch_rate * (state[1] - ref[1])
         u += np.array([d, -d])  # front thrust lowers the pitch: a body pitched past its reference gets more of it
     return np.clip(u, 0.0, 1.0)

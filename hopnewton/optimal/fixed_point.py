@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from hopnewton.fields import check_numbers
 from hopnewton.optimal.apex_hops import start_state
 from hopnewton.optimal.closed_loop import (
     FP_INPUTS,
@@ -38,7 +39,6 @@ from hopnewton.optimal.closed_loop import (
     StrideGains,
     StrideModel,
     base_model,
-    check_non_negative,
     controlled_step,
     hop_outputs,
 )
@@ -97,7 +97,7 @@ class FixedPointConfig:
     """Envs of the batched hopper."""
 
     def __post_init__(self) -> None:
-        check_non_negative(self)
+        check_numbers(self)
         if self.batch < 1 or min(self.state_step, self.input_step, self.phase_scale) <= 0.0 or self.phase >= 1.0:
             raise ValueError("FixedPointConfig: batch >= 1, positive steps and phase scale, phase in [0, 1)")
 
