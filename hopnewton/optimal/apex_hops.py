@@ -22,10 +22,11 @@ compression [m], foot height above the ground [m], contact flag, total thrust [N
 
 
 def start_state(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """joint_q, joint_qd of a planar apex state s = (pitch, pitch rate, v_x, z), leg at rest, at x = 0."""
+    """joint_q, joint_qd of a planar apex state s = (pitch, pitch rate, v_x, z[, v_z]), leg at rest, at x = 0 (v_z 0
+    unless given: a hop ends in the first millisecond past its apex, with v_z in (-g 1 ms, 0])."""
     pitch, rate, vx, z = s[:4]
     q = np.array([0.0, 0.0, z, 0.0, math.sin(0.5 * pitch), 0.0, math.cos(0.5 * pitch), 0.0])
-    qd = np.array([vx, 0.0, 0.0, 0.0, rate, 0.0, 0.0])
+    qd = np.array([vx, 0.0, float(s[4]) if len(s) > 4 else 0.0, 0.0, rate, 0.0, 0.0])
     return q, qd
 
 

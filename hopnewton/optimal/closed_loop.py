@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from hopnewton import G
 from hopnewton.fields import check_numbers
 from hopnewton.metrics import euler_zyx
 from hopnewton.optimal.apex_hops import start_state
@@ -90,6 +91,11 @@ class StrideGains:
     (linear interpolation between the control steps) instead of to the control step: the one-hop map is then
     continuous in the touchdown time to 0.1 step, where a touchdown 1 ms later across a step boundary otherwise
     moves the whole stance pulse by 10 ms (``phase_step``)."""
+    apex_time: bool = False
+    """Index the feed-forward and the reference before the touchdown by the time since the apex itself, c + (-v_z /
+    g) / 10 ms at the hop's start (which is 0-1 ms past it, v_z in (-g 1 ms, 0]), instead of by c: without it, a hop
+    that starts 0.9 ms past its apex lands at the fixed point's phase but in the millisecond before, and its next apex
+    is 2-4 units off (docs/optimal_logs/closed_loop/apex_vz_1.5_0.4.log)."""
 
     def __post_init__(self) -> None:
         check_numbers(self)
@@ -263,9 +269,13 @@ def controlled_step(solution: HopSolution, v: np.ndarray, model: StrideModel, ga
     feed-forward at the phase step (``phase_step``), ``stride_throttle``'s inputs and inner loop, the roll loop."""
     u_ff = throttles(solution.x, solution.n_ctrl, np.array([0, 1]))
     td_ref = model.windows["touchdown"]
+    since = [0.0]  # the time from the apex to the hop's start [control steps] (``StrideGains.apex_time``)
 
     def step(c, touchdown, q, qd):
-        k, state = phase_step(c, touchdown, td_ref, gains.interpolate), boundary_state(q, qd)
+        if c == 0 and gains.apex_time:
+            since[0] = max(0.0, -float(qd[2]) / G) / (CONTROL_MS * MOTOR_DT_S)
+        k = phase_step(c + since[0] if touchdown is None else c, touchdown, td_ref, gains.interpolate)
+        state = boundary_state(q, qd)
         pair = stride_throttle(k, _ff(u_ff, k), state, v, model, gains)
         return with_roll_loop(pair, k, state, model, gains, hopper.group, hopper.side)
 
@@ -317,13 +327,13 @@ def stride_inputs(model: StrideModel, s: np.ndarray, gains: StrideGains) -> np.n
     v_star = np.asarray(model.v_star, np.float64)
     if gains.max_input == 0.0:  # the feed-forward alone (and the fixed point's inputs)
         return v_star.copy()
-    ds = np.asarray(s) - model.s_star
+    ds = np.asarray(s[:4]) - model.s_star
     if model.gain is not None:
         v = v_star - gains.feedback * (np.asarray(model.gain) @ ds)
         if model.arrival is not None:
             from hopnewton.optimal.fixed_point import phase_rule
 
-            v = phase_rule(model.arrival, ds, v - v_star) + v_star
+            v = phase_rule(model.arrival, ds, v - v_star, float(s[4]) if len(s) > 4 else 0.0) + v_star
         return np.clip(v, -gains.max_input, gains.max_input)
     target = model.y_star - np.array([0.0, 0.0, 0.0, gains.apex_margin_m, 0.0])
     predicted = model.y0 - target + gains.feedback * (model.a @ ds)
@@ -359,7 +369,7 @@ def closed_loop(
     per_hop, traces = [], []
     for _ in range(hops):
         start = hopper.state()
-        v = stride_inputs(model, boundary_state(*start[:2])[:4], gains)
+        v = stride_inputs(model, boundary_state(*start[:2])[:5], gains)
         hop = hopper.hop(controlled_step(solution, v, model, gains, hopper), 2 * solution.n_ctrl)
         end = hopper.state()
         residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)

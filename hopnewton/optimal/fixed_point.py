@@ -63,6 +63,8 @@ hop, the next apex then moves by under 1 unit for apex pitches within +-5 mrad a
 with the default loop it moves by up to 4 units; 3.0 and 0.2 move the foot's arrival by 0.1 ms per mrad), and the
 lateral foot placement (``StrideGains.roll_lean``: without it, the roll loop in flight alone, the roll grows 7-8x per
 hop and tips the in-place hop over in its 11th-13th hop; with 0.5 rad per m/s it stays below 1e-4 rad over 20)."""
+VZ_STEP = 0.002
+"""Central-difference step of the start's v_z for the arrival's derivative (``StrideGains.apex_time``) [m/s]."""
 MAP_STEPS = np.array([0.002, 0.02, 0.005, 0.0002])
 """Central-difference steps of the apex state (STATE_NAMES) for the map [rad, rad/s, m/s, m] (0.2 mm of height moves
 the foot's arrival by about 0.1 ms)."""
@@ -249,16 +251,17 @@ def _descent(v_d: float, shift_ms: float, h_d: float) -> float:
     return v_d + (shift_ms + math.ceil(-v * h_d)) / h_d
 
 
-def phase_rule(arrival: dict, ds: np.ndarray, dv: np.ndarray) -> np.ndarray:
+def phase_rule(arrival: dict, ds: np.ndarray, dv: np.ndarray, vz: float = 0.0) -> np.ndarray:
     """The inputs dv (from v*) with the "descent" input changed so that the predicted arrival t* + G ds + H dv moves
     to the nearest time of the fixed point's phase (t* + an integer number of ms): by at most half a millisecond, or
     to the next one where the nearest would need a negative descent input (``_descent``; ``arrival["v_star"]``: the
-    fixed point's descent input). Unchanged where the descent input does not move the arrival."""
+    fixed point's descent input; ``arrival["vz"]``, where measured: the arrival's derivative by the start's v_z,
+    which ``vz`` moves it by). Unchanged where the descent input does not move the arrival."""
     g, h = np.asarray(arrival["ds"]), np.asarray(arrival["dv"])
     out = np.array(dv, np.float64)
     if h[DESCENT] <= 0.0:
         return out
-    shift = float(g @ ds + h @ dv)  # predicted arrival - t* [ms]
+    shift = float(g @ ds + h @ dv) + float(arrival.get("vz", 0.0)) * vz  # predicted arrival - t* [ms]
     v_star = float(arrival.get("v_star", 0.0))
     out[DESCENT] = _descent(v_star + out[DESCENT], round(shift) - shift, h[DESCENT]) - v_star
     return out
@@ -302,6 +305,10 @@ def fixed_point_model(
         "dv": dt[ns:].tolist(),
         "v_star": float(model.v_star[DESCENT]),
     }
+    if gains.apex_time:  # the hop's start 0-1 ms past the apex moves the arrival: dt/dv_z [ms per m/s]
+        pts = [(np.r_[model.s_star, d], model.v_star) for d in (VZ_STEP, -VZ_STEP)]
+        t_vz = [h["arrival_ms"] for h in evaluate_hops(hopper, solution, model, gains, pts, model.omega0)]
+        arrival["vz"] = (t_vz[0] - t_vz[1]) / (2 * VZ_STEP)
     held = [np.concatenate([d[:ns], phase_rule(arrival, d[:ns], d[ns:])]) for d in deltas]
     held_m = [np.concatenate([-d[:ns], phase_rule(arrival, -d[:ns], -d[ns:])]) for d in deltas]
     phase_map, _, ok_held = central(held + held_m)
