@@ -94,8 +94,8 @@ class StrideGains:
     apex_time: bool = False
     """Index the feed-forward and the reference before the touchdown by the time since the apex itself, c + (-v_z /
     g) / 10 ms at the hop's start (which is 0-1 ms past it, v_z in (-g 1 ms, 0]), instead of by c: without it, a hop
-    that starts 0.9 ms past its apex lands at the fixed point's phase but in the millisecond before, and its next apex
-    is 2-4 units off (docs/optimal_logs/closed_loop/apex_vz_1.5_0.4.log)."""
+    that starts 0.5-1 ms past its apex lands at the fixed point's phase but in the millisecond before, and its next
+    apex is up to 3.7 units off (docs/optimal_logs/closed_loop/apex_vz_1.5_0.4.log)."""
 
     def __post_init__(self) -> None:
         check_numbers(self)

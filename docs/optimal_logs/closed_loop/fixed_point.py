@@ -1,13 +1,14 @@
 # ruff: noqa: E402  (warp.config is set before the hopnewton imports)
-"""A floor table's cell (FILE V Z HOPS [BRAKE [PITCH PITCH_RATE [DESCENT]]]) in MuJoCo around MuJoCo's own fixed point:
-the Levenberg-Marquardt fixed point of the one-hop map with the touchdown phase (``fixed_point.find_fixed_point``,
-from the optimized apex and the feed-forward, the brake input starting at BRAKE units, default 0; with BRAKE > 0 the
-compression residual is on: the leg kept off its end-stop, ``FixedPointConfig(compression_speed_scale=0.05)``), the
-map there by central differences and its eigenvalues, the LQR gain, then HOPS hops under three controllers: the fixed
-point's inputs alone, the touchdown-phase rule alone, the phase rule with the LQR; the record goes to
-fixed_point_<V>_<Z>.json beside this script (with PITCH PITCH_RATE, the inner pitch loop's gains instead of
-FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name; with DESCENT, the descent input starting there, and
-_descent<DESCENT> in the name)."""
+"""A floor table's cell (FILE V Z HOPS [BRAKE [PITCH PITCH_RATE [DESCENT [PHASE [apex]]]]]) in MuJoCo around MuJoCo's
+own fixed point: the Levenberg-Marquardt fixed point of the one-hop map with the touchdown phase
+(``fixed_point.find_fixed_point``, from the optimized apex and the feed-forward, the brake input starting at BRAKE
+units, default 0; with BRAKE > 0 the compression residual is on: the leg kept off its end-stop,
+``FixedPointConfig(compression_speed_scale=0.05)``), the map there by central differences and its eigenvalues, the
+LQR gain, then HOPS hops under three controllers: the fixed point's inputs alone, the touchdown-phase rule alone, the
+phase rule with the LQR; the record goes to fixed_point_<V>_<Z>.json beside this script (with PITCH PITCH_RATE, the
+inner pitch loop's gains instead of FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name; with DESCENT, the descent
+input starting there, and _descent<DESCENT> in the name; with PHASE, ``FixedPointConfig.phase``, and _phase<PHASE>;
+with apex, ``StrideGains(apex_time=True)`` and the start's v_z in the phase rule, and _apex)."""
 
 import json
 import sys
@@ -32,6 +33,10 @@ gains = FP_GAINS if len(sys.argv) <= 6 else replace(FP_GAINS, pitch=float(sys.ar
 tag = "" if len(sys.argv) <= 6 else f"_pitch{sys.argv[6]}_{sys.argv[7]}"
 descent = float(sys.argv[8]) if len(sys.argv) > 8 else 0.0
 tag += f"_descent{sys.argv[8]}" if len(sys.argv) > 8 else ""
+phase = float(sys.argv[9]) if len(sys.argv) > 9 else FixedPointConfig.phase
+tag += f"_phase{sys.argv[9]}" if len(sys.argv) > 9 else ""
+if len(sys.argv) > 10 and sys.argv[10] == "apex":
+    gains, tag = replace(gains, apex_time=True), tag + "_apex"
 data = json.load(open(sys.argv[1]))
 cell = next(c for c in data["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
 sol = solution_from_record(cell)
@@ -42,8 +47,11 @@ t0 = time.perf_counter()
 start = np.zeros(len(FP_UNKNOWNS))
 start[FP_UNKNOWNS.index("brake")] = brake
 start[FP_UNKNOWNS.index("descent")] = descent
-cfg = FixedPointConfig(compression_speed_scale=0.05 if brake > 0 else 0.0)
-print(f"inner pitch loop: {gains.pitch:g} per rad, {gains.pitch_rate:g} per rad/s")
+cfg = FixedPointConfig(compression_speed_scale=0.05 if brake > 0 else 0.0, phase=phase)
+print(
+    f"inner pitch loop: {gains.pitch:g} per rad, {gains.pitch_rate:g} per rad/s; phase {cfg.phase:g}, apex time "
+    f"{gains.apex_time}"
+)
 model, report = fixed_point_model(sol, gains, cfg, log=print, start=start)
 print(f"fixed point and map: {time.perf_counter() - t0:.0f} s")
 print("A, descent input fixed (apex state, residual units per unit):\n", np.array(report["a_raw_units"]))
