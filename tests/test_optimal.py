@@ -130,6 +130,12 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         (["--closed-loop-hops", "-1"], "--closed-loop-hops must be in [0, 100]"),
         (["--closed-loop-hops", "two"], "invalid int value"),
         (["--fixed-point"], "--fixed-point needs --closed-loop-hops N > 0"),
+        (["--closed-loop-hops", "2", "--plan"], "--plan, --fp-descent, --fp-phase, --apex-time and --roll-gains need"),
+        (["--closed-loop-hops", "2", "--apex-time"], "--apex-time and --roll-gains need --fixed-point"),
+        (["--closed-loop-hops", "2", "--roll-gains", "0.1", "0.0", "0.3"], "need --fixed-point"),
+        (["--closed-loop-hops", "2", "--fixed-point", "--fp-phase", "1"], "the arrival phase must be in [0, 1)"),
+        (["--closed-loop-hops", "2", "--fixed-point", "--fp-descent", "nan"], "the descent start must be finite"),
+        (["--closed-loop-hops", "2", "--fixed-point", "--roll-gains", "0.1", "0.2"], "expected 3 arguments"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):

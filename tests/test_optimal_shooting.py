@@ -1,6 +1,8 @@
 """The hop's start past its apex (``StrideGains.apex_time``, the phase rule's v_z term) and the per-hop shooting
 (``hopnewton/optimal/shooting.py``) on the toy in-place hop of test_optimal.py."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -109,3 +111,54 @@ def test_shooting_plans_each_hop_in_mujoco_and_holds_the_toy_hop():
         assert abs(h["achieved_units"][3]) < 1.0
     first = summary["per_hop"][0]["achieved_units"]
     assert np.sum(np.square(first)) < np.sum(np.square(open_loop))
+
+
+def _fake_fixed_point(calls):
+    """A stand-in for ``fixed_point.fixed_point_model`` on the toy hop (its apex and inputs as the fixed point's, no
+    phase rule, no gain) that records what it was asked."""
+
+    def fake(solution, gains, cfg, device, log, start):
+        from hopnewton.optimal.apex_hops import ApexHopper
+        from hopnewton.optimal.closed_loop import FP_INPUTS, base_model
+        from hopnewton.optimal.replay import apex_state
+
+        calls.append({"gains": gains, "cfg": cfg, "start": start})
+        model = base_model(solution, gains, ApexHopper(device))
+        model.v_star, model.omega0 = np.zeros(len(FP_INPUTS)), apex_state(solution)[2]
+        model.gain = np.zeros((len(FP_INPUTS), 4))
+        model.arrival = {"ds": [0.0] * 4, "dv": [0.0] * len(FP_INPUTS), "v_star": 0.0}
+        return model, {"fixed_point": {"worst_periodic_units": 0.0, "power_w": 1.0}}
+
+    return fake
+
+
+def test_the_cli_plans_around_the_fixed_point_with_the_headline_settings(monkeypatch):
+    """``--fixed-point --plan`` and the headline's options reach the fixed-point solve (descent start, phase,
+    apex_time) and the planned hops (the roll loop) as ``shooting.HEADLINE_RUN``; one planned hop of the toy hop runs
+    (its traces and the fixed point's report in the record); plain --fixed-point keeps FP_GAINS, the default config and
+    start, and the LQR."""
+    from hopnewton.optimal import fixed_point, shooting
+    from hopnewton.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig
+    from hopnewton.optimal.optimal_hop import closed_loop_check, fixed_point_run, parse_args
+
+    calls = []
+    monkeypatch.setattr(fixed_point, "fixed_point_model", _fake_fixed_point(calls))
+    argv = ["--closed-loop-hops", "1", "--fixed-point", "--fp-descent", "1", "--fp-phase", "0.87", "--apex-time"]
+    args = parse_args(argv + ["--roll-gains", "0.15", "0.02", "0.3", "--plan"])
+    assert fixed_point_run(args) == shooting.HEADLINE_RUN
+    out = closed_loop_check(_toy_hop(), args, log=lambda *a: None)
+    call = calls[-1]
+    assert call["gains"] == replace(FP_GAINS, apex_time=True) and call["cfg"] == FixedPointConfig(phase=0.87)
+    assert call["start"][FP_UNKNOWNS.index("descent")] == 1.0 and np.count_nonzero(call["start"]) == 1
+    s = out["summary"]
+    assert s["hops_run"] == 1 and "plan" in s["per_hop"][0] and s["fixed_point"]["fixed_point"]["power_w"] == 1.0
+    assert (s["gains"]["roll"], s["gains"]["roll_rate"], s["gains"]["roll_lean"]) == (0.15, 0.02, 0.3)
+    assert len(out["t_s"]) == len(out["contact"]) > 0
+
+    lqr = []
+    monkeypatch.setattr(shooting, "closed_loop", lambda *a: lqr.append(a) or {"summary": {}})
+    plain = parse_args(["--closed-loop-hops", "3", "--fixed-point"])
+    assert fixed_point_run(plain) == shooting.FixedPointRun()
+    shooting.fixed_point_closed_loop(_toy_hop(), 3, fixed_point_run(plain))
+    assert calls[-1]["gains"] == FP_GAINS and calls[-1]["cfg"] == FixedPointConfig() and calls[-1]["start"] is None
+    assert lqr[0][1:3] == (3, FP_GAINS)

@@ -388,9 +388,15 @@ def closed_loop(
         traces.append(hop)
         if per_hop[-1]["fell"]:
             break
+    out = hop_traces(traces)
+    out["summary"] = closed_loop_summary(per_hop, solution, gains, model, hops)
+    return out
+
+
+def hop_traces(traces: list[dict]) -> dict:
+    """The traces of consecutive ``ApexHopper.hop`` hops as one run, with its time ``t_s`` [s]."""
     out = {k: np.concatenate([h[k] for h in traces]) for k in traces[0] if isinstance(traces[0][k], np.ndarray)}
     out["t_s"] = np.arange(1, len(out["contact"]) + 1) * MOTOR_DT_S
-    out["summary"] = closed_loop_summary(per_hop, solution, gains, model, hops)
     return out
 
 

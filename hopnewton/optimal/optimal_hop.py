@@ -67,7 +67,19 @@ class OptimalArgs:
     fixed_point: bool = False
     """With --closed-loop-hops: the closed loop around MuJoCo's own fixed point near the optimized hop instead of the
     stride controller (hopnewton.optimal.fixed_point: the fixed point of the one-hop map with the touchdown phase,
-    the phase rule, the LQR on the map there, FP_GAINS' inner loops)."""
+    the phase rule, the LQR on the map there, FP_GAINS' inner loops). The five below, ``shooting.FixedPointRun``'s
+    fields (their defaults this path's): the headline hop held for 20 hops (``HEADLINE_RUN``) takes ``--fp-descent 1
+    --fp-phase 0.87 --apex-time --roll-gains 0.15 0.02 0.3 --plan``."""
+    plan: bool = False
+    """With --fixed-point: each hop's inputs solved in MuJoCo itself (``shooting.shooting_closed_loop``)."""
+    fp_descent: float = 0.0
+    """With --fixed-point: the descent input's start in the fixed-point solve [FP_STEPS units]."""
+    fp_phase: float | None = None
+    """With --fixed-point: the foot's arrival phase at the fixed point (None: ``FixedPointConfig.phase``)."""
+    apex_time: bool = False
+    """With --fixed-point: ``StrideGains(apex_time=True)`` (the feed-forward before the touchdown from the apex)."""
+    roll_gains: tuple[float, ...] | None = None
+    """With --fixed-point: the hops' roll loop (roll, roll_rate, roll_lean of ``StrideGains``; None: FP_GAINS')."""
     policy: str | None = None
     """A checkpoint (or run folder) whose rollout at the command is drawn beside the optimal hop."""
     out: Path | None = None
@@ -119,6 +131,12 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--replay-hops", type=int, help=f"hops of the MuJoCo replay (default {d.replay_hops})")
     p.add_argument("--closed-loop-hops", type=int, help="hops of the closed-loop MuJoCo check (default: none)")
     p.add_argument("--fixed-point", action="store_true", help="with --closed-loop-hops: around MuJoCo's fixed point")
+    p.add_argument("--plan", action="store_true", help="with --fixed-point: each hop's inputs solved in MuJoCo")
+    p.add_argument("--fp-descent", type=float, help="with --fixed-point: the descent input's start [units]")
+    p.add_argument("--fp-phase", type=float, help="with --fixed-point: the arrival phase at the fixed point (0-1)")
+    p.add_argument("--apex-time", action="store_true", help="with --fixed-point: the feed-forward from the apex")
+    roll_help = "with --fixed-point: the hops' roll loop"
+    p.add_argument("--roll-gains", type=float, nargs=3, metavar=("ROLL", "RATE", "LEAN"), help=roll_help)
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
@@ -145,6 +163,9 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--closed-loop-hops must be in [0, 100], got {args.closed_loop_hops}")
     if args.fixed_point and args.closed_loop_hops == 0:
         raise OptimalError("--fixed-point needs --closed-loop-hops N > 0")
+    run = fixed_point_run(args)
+    if run != type(run)() and not args.fixed_point:
+        raise OptimalError("--plan, --fp-descent, --fp-phase, --apex-time and --roll-gains need --fixed-point")
     if not 0 <= args.stall_rounds <= 10:
         raise OptimalError(f"--stall-rounds must be in [0, 10], got {args.stall_rounds}")
     if not 0 <= args.restore_steps <= 100:
@@ -171,6 +192,17 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--replot {args.replot} not found")
     if args.policy is not None and not Path(args.policy).exists():
         raise OptimalError(f"--policy {args.policy} not found")
+
+
+def fixed_point_run(args: OptimalArgs):
+    """The --fixed-point options as a ``shooting.FixedPointRun``."""
+    from hopnewton.optimal.shooting import FixedPointRun
+
+    roll = None if args.roll_gains is None else tuple(args.roll_gains)
+    try:
+        return FixedPointRun(args.fp_descent, args.fp_phase, args.apex_time, roll, args.plan)
+    except ValueError as exc:
+        raise OptimalError(f"--fixed-point: {exc}") from None
 
 
 def cell_arg(text: str) -> tuple[float, float]:
@@ -284,17 +316,15 @@ def replot(args: OptimalArgs) -> tuple[Path, str]:
 
 def closed_loop_check(sol, args: OptimalArgs, log=print) -> dict:
     """``args.closed_loop_hops`` hops of the optimized hop in MuJoCo under the stride controller, or with
-    ``args.fixed_point`` around MuJoCo's own fixed point (its report in the summary's ``fixed_point``); logs one
-    line."""
+    ``args.fixed_point`` around MuJoCo's own fixed point (``shooting.fixed_point_closed_loop``: its report in the
+    summary's ``fixed_point``; the LQR, or with --plan each hop planned in MuJoCo); logs one line."""
     from hopnewton.optimal.closed_loop import closed_loop
 
     if args.fixed_point:
-        from hopnewton.optimal.fixed_point import FP_GAINS, fixed_point_model
+        from hopnewton.optimal.shooting import fixed_point_closed_loop
 
-        model, report = fixed_point_model(sol, device=args.device, log=log)
-        out = closed_loop(sol, args.closed_loop_hops, FP_GAINS, args.device, model)
-        out["summary"]["fixed_point"] = report
-        fp = report["fixed_point"]
+        out = fixed_point_closed_loop(sol, args.closed_loop_hops, fixed_point_run(args), args.device, log)
+        fp = out["summary"]["fixed_point"]["fixed_point"]
         log(f"  fixed point: {fp['worst_periodic_units']:.3f} units, {fp['power_w']:.4f} W")
     else:
         out = closed_loop(sol, args.closed_loop_hops, device=args.device, log=log)

@@ -16,7 +16,7 @@ a robot could run.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,9 +27,11 @@ from hopnewton.optimal.closed_loop import (
     StrideGains,
     StrideModel,
     boundary_state,
+    closed_loop,
     closed_loop_summary,
     controlled_step,
     hop_outputs,
+    hop_traces,
     stride_inputs,
 )
 from hopnewton.optimal.problem import RESIDUAL_SCALES, HopSolution
@@ -128,10 +130,12 @@ def shooting_closed_loop(
     cfg: ShootingConfig | None = None,
     device: str = "cpu",
     log=None,
+    traces: list | None = None,
 ) -> dict:
     """``hops`` hops in MuJoCo from the fixed point's apex (``model``: ``fixed_point.fixed_point_model``'s), each
     with the inputs ``plan_hop`` finds from its start (from the LQR's and the phase rule's, ``stride_inputs``). The
-    record of ``closed_loop.closed_loop``'s ``summary`` (``closed_loop_summary``), each hop with its plan."""
+    record of ``closed_loop.closed_loop``'s ``summary`` (``closed_loop_summary``), each hop with its plan; each hop's
+    traces (``ApexHopper.hop``'s) appended to ``traces`` where given."""
     from hopnewton.optimal.apex_hops import ApexHopper
     from hopnewton.optimal.kernels import RESIDUAL_NAMES
     from hopnewton.optimal.replay import hop_residual
@@ -147,6 +151,8 @@ def shooting_closed_loop(
         v, plan = plan_hop(planner, solution, model, gains, (start[0], start[1], omega), v0, cfg)
         hop = hopper.hop(controlled_step(solution, v, model, gains, hopper), 2 * solution.n_ctrl)
         end = hopper.state()
+        if traces is not None:
+            traces.append(hop)
         residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)
         q_end = end[0].copy()
         q_end[0] -= start[0][0]
@@ -175,3 +181,65 @@ def shooting_closed_loop(
         if per_hop[-1]["fell"]:
             break
     return closed_loop_summary(per_hop, solution, gains, model, hops)
+
+
+@dataclass(frozen=True)
+class FixedPointRun:
+    """How ``scripts/optimal_hop.py --fixed-point`` finds MuJoCo's fixed point and holds the hop around it. The
+    defaults are the plain --fixed-point path's (FP_GAINS, ``FixedPointConfig()``, the LQR); ``HEADLINE_RUN`` is what
+    the headline hop (1.5 m/s, 0.4 m) needs to repeat for 20 hops (docs/OPTIMAL.md)."""
+
+    descent: float = 0.0
+    """The descent input's start in the fixed-point solve [FP_STEPS units] (the other unknowns start at 0)."""
+    phase: float | None = None
+    """``FixedPointConfig.phase``, the foot's arrival phase at the fixed point (None: its default)."""
+    apex_time: bool = False
+    """``StrideGains.apex_time`` (the feed-forward before the touchdown indexed by the time since the apex, and the
+    start's v_z in the phase rule), in the solve and the hops."""
+    roll: tuple[float, float, float] | None = None
+    """The roll loop of the hops (``StrideGains`` roll, roll_rate, roll_lean; the fixed point is solved with
+    FP_GAINS'); None: FP_GAINS'."""
+    plan: bool = False
+    """Each hop's inputs solved in MuJoCo itself (``shooting_closed_loop``) instead of the LQR's."""
+
+    def __post_init__(self) -> None:
+        if not abs(self.descent) <= 20.0:  # NaN too
+            raise ValueError(f"the descent start must be finite and within 20 units, got {self.descent:g}")
+        if self.phase is not None and not 0.0 <= self.phase < 1.0:
+            raise ValueError(f"the arrival phase must be in [0, 1), got {self.phase:g}")
+        if self.roll is not None and (len(self.roll) != 3 or not all(np.isfinite(self.roll))):
+            raise ValueError(f"the roll loop takes 3 finite gains (roll, roll rate, roll lean), got {self.roll}")
+
+
+HEADLINE_RUN = FixedPointRun(descent=1.0, phase=0.87, apex_time=True, roll=(0.15, 0.02, 0.3), plan=True)
+"""The headline hop held for 20 of 20 hops at 1.0611 W, +3.2 % over the floor (docs/optimal_logs/closed_loop:
+fixed_point.py's ``... 1.0 0.1 1 0.87 apex`` and shooting.py's ``... 0.15 0.02 0.3``)."""
+
+
+def fixed_point_closed_loop(
+    solution: HopSolution, hops: int, run: FixedPointRun | None = None, device: str = "cpu", log=None
+) -> dict:
+    """MuJoCo's fixed point near the optimized hop and the map there (``fixed_point.fixed_point_model``, as ``run``
+    says), then ``hops`` hops around it under the LQR (``closed_loop.closed_loop``) or, with ``run.plan``, planned
+    (``shooting_closed_loop``): the traces of all hops and ``summary`` (the fixed point's report in its
+    ``fixed_point``)."""
+    from hopnewton.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
+
+    run = run or FixedPointRun()
+    gains = replace(FP_GAINS, apex_time=True) if run.apex_time else FP_GAINS
+    cfg = FixedPointConfig() if run.phase is None else FixedPointConfig(phase=run.phase)
+    start = None
+    if run.descent != 0.0:
+        start = np.zeros(len(FP_UNKNOWNS))
+        start[FP_UNKNOWNS.index("descent")] = run.descent
+    model, report = fixed_point_model(solution, gains, cfg, device, log, start)
+    if run.roll is not None:
+        gains = replace(gains, roll=run.roll[0], roll_rate=run.roll[1], roll_lean=run.roll[2])
+    if run.plan:
+        traces = []
+        summary = shooting_closed_loop(solution, hops, model, gains, device=device, log=log, traces=traces)
+        out = {**hop_traces(traces), "summary": summary}
+    else:
+        out = closed_loop(solution, hops, gains, device, model)
+    out["summary"]["fixed_point"] = report
+    return out
