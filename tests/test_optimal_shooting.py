@@ -1,7 +1,9 @@
 """The hop's start past its apex (``StrideGains.apex_time``, the phase rule's v_z term) and the per-hop shooting
 (``hopnewton/optimal/shooting.py``) on the toy in-place hop of test_optimal.py."""
 
+import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,3 +164,29 @@ def test_the_cli_plans_around_the_fixed_point_with_the_headline_settings(monkeyp
     shooting.fixed_point_closed_loop(_toy_hop(), 3, fixed_point_run(plain))
     assert calls[-1]["gains"] == FP_GAINS and calls[-1]["cfg"] == FixedPointConfig() and calls[-1]["start"] is None
     assert lqr[0][1:3] == (3, FP_GAINS)
+
+
+def test_stride_model_json_round_trip_and_floor_cell_lookup():
+    from hopnewton.optimal.closed_loop import StrideModel, floor_cell
+
+    model = StrideModel(
+        s_star=np.array([0.1, 0.2, 1.5, 0.4]),
+        y_star=np.array([0.1, 0.2, 1.5, 0.4, 1.5]),
+        y0=np.zeros(5),
+        a=np.eye(5, 4),
+        b=np.ones((5, 4)),
+        windows={"descent": (1, 23), "stance": (23, 35), "touchdown": 23.9},
+        reference=np.zeros((60, 2)),
+        gain=np.full((6, 4), 0.5),
+    )
+    back = StrideModel.from_json(json.loads(json.dumps(model.to_json())))
+    for name in ("s_star", "y_star", "a", "b", "reference", "gain"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(model, name))
+    assert back.windows == model.windows and isinstance(back.windows["stance"], tuple)
+    assert back.omega0 is None and back.arrival is None
+
+    table = json.loads(Path("docs/optimal_floor.json").read_text())
+    sol = floor_cell(table, 1.5, 0.4)
+    assert (sol.vx_cmd_m_s, sol.z_m) == (1.5, 0.4) and sol.x.shape == (2 * sol.n_ctrl + 5,)
+    with pytest.raises(ValueError, match=r"no cell \(1\.7 m/s, 0\.4 m\)"):
+        floor_cell(table, 1.7, 0.4)

@@ -134,6 +134,28 @@ class StrideModel:
     def to_json(self) -> dict:
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self).items()}
 
+    @classmethod
+    def from_json(cls, m: dict) -> StrideModel:
+        """The inverse of ``to_json`` (a closed-loop record's ``model``)."""
+        model = cls(**{k: (np.array(v) if isinstance(v, list) else v) for k, v in m.items()})
+        model.windows = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m["windows"].items()}
+        return model
+
+
+def record_run(record: dict, name: str = "phase rule and LQR") -> tuple[StrideModel, StrideGains]:
+    """The model and gains of the run ``name`` of a fixed-point record (docs/optimal_logs/closed_loop/fixed_point.py's
+    JSON: ``runs``, each a ``closed_loop_summary``)."""
+    run = record["runs"][name]
+    return StrideModel.from_json(run["model"]), StrideGains(**run["gains"])
+
+
+def floor_cell(table: dict, vx_m_s: float, z_m: float) -> HopSolution:
+    """The cell (vx_m_s, z_m) of a floor table's ``details`` (docs/optimal_floor.json) as a ``HopSolution``."""
+    for c in table["details"]:
+        if abs(c["vx_cmd_m_s"] - vx_m_s) < 1e-6 and abs(c["z_m"] - z_m) < 1e-6:
+            return solution_from_record(c)
+    raise ValueError(f"no cell ({vx_m_s:g} m/s, {z_m:g} m) in the floor table")
+
 
 def phase_windows(contact_ms: np.ndarray, n_ctrl: int, tail_steps: int) -> dict:
     """Control-step windows of one hop from its per-millisecond contact flags: descent [1, touchdown), stance
@@ -357,7 +379,7 @@ def closed_loop(
     if not given): per hop its power, residuals (RESIDUAL_NAMES, against the hop's start apex, the mean speed over
     its duration), duration and inputs, and the traces of all hops (``summary``: ``closed_loop_summary``)."""
     from hopnewton.optimal.apex_hops import ApexHopper
-    from hopnewton.optimal.replay import apex_state, hop_residual
+    from hopnewton.optimal.replay import apex_state
 
     gains = gains or StrideGains()
     hopper = ApexHopper(device)
@@ -372,19 +394,7 @@ def closed_loop(
         v = stride_inputs(model, boundary_state(*start[:2])[:5], gains)
         hop = hopper.hop(controlled_step(solution, v, model, gains, hopper), 2 * solution.n_ctrl)
         end = hopper.state()
-        residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)
-        per_hop.append(
-            {
-                "mean_power_w": hop["energy_j"] / hop["duration_s"],
-                "energy_j": hop["energy_j"],
-                "duration_s": hop["duration_s"],
-                "residual": dict(zip(RESIDUAL_NAMES, residual.tolist(), strict=True)),
-                "max_scaled_residual": float(np.max(np.abs(residual / RESIDUAL_SCALES))),
-                "max_height_m": float(hop["pos_w"][:, 2].max()),
-                "fell": bool(hop["fell"] or not hop["apex"]),
-                "inputs": v.tolist(),
-            }
-        )
+        per_hop.append(hop_record(hop, start, end, v, solution))
         traces.append(hop)
         if per_hop[-1]["fell"]:
             break
@@ -398,6 +408,25 @@ def hop_traces(traces: list[dict]) -> dict:
     out = {k: np.concatenate([h[k] for h in traces]) for k in traces[0] if isinstance(traces[0][k], np.ndarray)}
     out["t_s"] = np.arange(1, len(out["contact"]) + 1) * MOTOR_DT_S
     return out
+
+
+def hop_record(hop: dict, start, end, v: np.ndarray, solution: HopSolution) -> dict:
+    """One closed-loop hop's results (an ``ApexHopper.hop`` from the state ``start`` to ``end``, ``hopper.state()``'s,
+    under the inputs v): its power, residual (``replay.hop_residual``) and worst scaled residual, peak height,
+    whether it fell."""
+    from hopnewton.optimal.replay import hop_residual
+
+    residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)
+    return {
+        "mean_power_w": hop["energy_j"] / hop["duration_s"],
+        "energy_j": hop["energy_j"],
+        "duration_s": hop["duration_s"],
+        "residual": dict(zip(RESIDUAL_NAMES, residual.tolist(), strict=True)),
+        "max_scaled_residual": float(np.max(np.abs(residual / RESIDUAL_SCALES))),
+        "max_height_m": float(hop["pos_w"][:, 2].max()),
+        "fell": bool(hop["fell"] or not hop["apex"]),
+        "inputs": np.asarray(v).tolist(),
+    }
 
 
 def closed_loop_summary(per_hop: list[dict], solution: HopSolution, gains, model, hops: int) -> dict:

@@ -31,10 +31,11 @@ from hopnewton.optimal.closed_loop import (
     closed_loop_summary,
     controlled_step,
     hop_outputs,
+    hop_record,
     hop_traces,
     stride_inputs,
 )
-from hopnewton.optimal.problem import RESIDUAL_SCALES, HopSolution
+from hopnewton.optimal.problem import HopSolution
 
 SHOT_INPUTS = tuple(k for k in range(len(FP_INPUTS)) if FP_INPUTS[k] != "descent")
 """Indices into FP_INPUTS of the inputs solved for per hop (all but the descent, which the phase rule sets)."""
@@ -137,8 +138,6 @@ def shooting_closed_loop(
     record of ``closed_loop.closed_loop``'s ``summary`` (``closed_loop_summary``), each hop with its plan; each hop's
     traces (``ApexHopper.hop``'s) appended to ``traces`` where given."""
     from hopnewton.optimal.apex_hops import ApexHopper
-    from hopnewton.optimal.kernels import RESIDUAL_NAMES
-    from hopnewton.optimal.replay import hop_residual
 
     cfg = cfg or ShootingConfig()
     hopper, planner = ApexHopper(device), ApexHopper(device, num_envs=cfg.batch)
@@ -153,24 +152,10 @@ def shooting_closed_loop(
         end = hopper.state()
         if traces is not None:
             traces.append(hop)
-        residual = hop_residual(*start, *end, hop["duration_s"], solution.vx_cmd_m_s, solution.z_m)
         q_end = end[0].copy()
         q_end[0] -= start[0][0]
         achieved = (hop_outputs(q_end, end[1], hop["duration_s"]) - model.y_star) / OUTPUT_SCALES
-        per_hop.append(
-            {
-                "mean_power_w": hop["energy_j"] / hop["duration_s"],
-                "energy_j": hop["energy_j"],
-                "duration_s": hop["duration_s"],
-                "residual": dict(zip(RESIDUAL_NAMES, residual.tolist(), strict=True)),
-                "max_scaled_residual": float(np.max(np.abs(residual / RESIDUAL_SCALES))),
-                "max_height_m": float(hop["pos_w"][:, 2].max()),
-                "fell": bool(hop["fell"] or not hop["apex"]),
-                "inputs": v.tolist(),
-                "plan": plan,
-                "achieved_units": achieved.tolist(),
-            }
-        )
+        per_hop.append({**hop_record(hop, start, end, v, solution), "plan": plan, "achieved_units": achieved.tolist()})
         if log is not None:
             h = per_hop[-1]
             log(

@@ -16,20 +16,14 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.optimal.apex_hops import ApexHopper
-from hopnewton.optimal.closed_loop import OUTPUT_SCALES, StrideGains, StrideModel, solution_from_record
+from hopnewton.optimal.closed_loop import OUTPUT_SCALES, floor_cell, record_run
 from hopnewton.optimal.fixed_point import DESCENT, evaluate_hops
 
 np.set_printoptions(linewidth=160, precision=2, suppress=True)
 rec = json.load(open(sys.argv[1]))
-run = rec["runs"]["phase rule and LQR"]
-m, gains = run["model"], StrideGains(**run["gains"])
-model = StrideModel(**{k: (np.array(v) if isinstance(v, list) else v) for k, v in m.items()})
-model.windows = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m["windows"].items()}
-d = json.load(open("docs/optimal_floor.json"))
+model, gains = record_run(rec)
 vx, z = float(sys.argv[2]), float(sys.argv[3])
-sol = solution_from_record(
-    next(c for c in d["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
-)
+sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
 hopper = ApexHopper(num_envs=40)
 ystar = np.r_[model.s_star, vx]
 print("outputs - the fixed point's targets [units] (pitch, pitch rate, v_x, z, mean v_x), arrival [ms], descent input")

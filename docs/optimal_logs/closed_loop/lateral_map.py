@@ -16,23 +16,16 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.optimal.apex_hops import ApexHopper, start_state
 from hopnewton.optimal.closed_loop import (
-    StrideGains,
-    StrideModel,
     boundary_state,
     controlled_step,
-    solution_from_record,
+    floor_cell,
+    record_run,
 )
 
 rec = json.load(open(sys.argv[1]))
-run = rec["runs"]["phase rule and LQR"]
-m, gains = run["model"], StrideGains(**run["gains"])
-model = StrideModel(**{k: (np.array(v) if isinstance(v, list) else v) for k, v in m.items()})
-model.windows = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m["windows"].items()}
-d = json.load(open("docs/optimal_floor.json"))
+model, gains = record_run(rec)
 vx, z = float(sys.argv[2]), float(sys.argv[3])
-sol = solution_from_record(
-    next(c for c in d["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
-)
+sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
 settings = [(0.15, 0.02, lean) for lean in (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)]
 settings += [(0.15, 0.02, 0.3)] + [(0.3, 0.04, lean) for lean in (0.25, 0.3, 0.35, 0.4, 0.5, 1.0, 2.0)]
 settings += [(0.6, 0.08, 0.6), (0.6, 0.08, 1.0), (0.6, 0.08, 2.0)]

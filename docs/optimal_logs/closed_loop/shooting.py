@@ -13,29 +13,22 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.closed_loop import StrideGains, StrideModel, solution_from_record
+from hopnewton.optimal.closed_loop import floor_cell, record_run
 from hopnewton.optimal.floor_table import jsonable
 from hopnewton.optimal.shooting import shooting_closed_loop
 
 rec = json.load(open(sys.argv[1]))
-run = rec["runs"]["phase rule and LQR"]
-m, gains = run["model"], StrideGains(**run["gains"])
-model = StrideModel(**{k: (np.array(v) if isinstance(v, list) else v) for k, v in m.items()})
-model.windows = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m["windows"].items()}
+model, gains = record_run(rec)
 vx, z, hops = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 tag = ""
 if len(sys.argv) > 7:
     roll, rate, lean = (float(a) for a in sys.argv[5:8])
     gains, tag = replace(gains, roll=roll, roll_rate=rate, roll_lean=lean), "_roll" + "_".join(sys.argv[5:8])
 print(f"roll loop: {gains.roll:g} per rad, {gains.roll_rate:g} per rad/s, {gains.roll_lean:g} rad per m/s of v_y")
-d = json.load(open("docs/optimal_floor.json"))
-sol = solution_from_record(
-    next(c for c in d["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
-)
+sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
 print(
     f"{Path(sys.argv[1]).name}: fixed point {rec['report']['fixed_point']['power_w']:.4f} W, floor "
     f"{sol.mean_power_w:.4f} W; outputs (pitch, pitch rate, v_x, z, mean v_x) - the fixed point's, in units"

@@ -14,23 +14,17 @@ import warp as wp
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.metrics import euler_zyx
 from hopnewton.optimal.apex_hops import ApexHopper, start_state
-from hopnewton.optimal.closed_loop import StrideGains, StrideModel, controlled_step, solution_from_record
+from hopnewton.optimal.closed_loop import controlled_step, floor_cell, record_run
 from hopnewton.optimal.problem import RESIDUAL_SCALES
 from hopnewton.optimal.replay import hop_residual
 
 rec = json.load(open(sys.argv[1]))
-run = rec["runs"]["phase rule and LQR"]
-m, gains = run["model"], StrideGains(**run["gains"])
-model = StrideModel(**{k: (np.array(v) if isinstance(v, list) else v) for k, v in m.items()})
-model.windows = {k: (tuple(v) if isinstance(v, list) else v) for k, v in m["windows"].items()}
+model, gains = record_run(rec)
 if len(sys.argv) > 7:
     gains = replace(gains, roll=float(sys.argv[5]), roll_rate=float(sys.argv[6]), roll_lean=float(sys.argv[7]))
 shot = json.load(open(sys.argv[2]))["summary"]
 vx, z = float(sys.argv[3]), float(sys.argv[4])
-d = json.load(open("docs/optimal_floor.json"))
-sol = solution_from_record(
-    next(c for c in d["details"] if abs(c["vx_cmd_m_s"] - vx) < 1e-6 and abs(c["z_m"] - z) < 1e-6)
-)
+sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
 print(
     f"roll loop {gains.roll:g}, {gains.roll_rate:g}, {gains.roll_lean:g}; at each hop's start: v_z [m/s], roll [rad], "
     "roll rate [rad/s], v_y [m/s], yaw [rad], y [m]; the hop's worst residual [units] (the run's)"
