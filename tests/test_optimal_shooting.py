@@ -106,7 +106,7 @@ def test_shooting_plans_each_hop_in_mujoco_and_holds_the_toy_hop():
     hop = hopper.hop(controlled_step(sol, model.v_star, model, gains, hopper), 2 * sol.n_ctrl)
     open_loop = (hop_outputs(*hopper.state()[:2], hop["duration_s"]) - model.y_star) / OUTPUT_SCALES
     assert open_loop[3] < -2.0  # the apex sinks
-    summary = shooting_closed_loop(sol, 2, model, gains, ShootingConfig(iterations=2, batch=8))
+    summary = shooting_closed_loop(sol, 2, model, gains, ShootingConfig(iterations=2, batch=8))["summary"]
     assert summary["hops_run"] == 2 and not summary["fell"]
     for h in summary["per_hop"]:
         np.testing.assert_allclose(h["achieved_units"], h["plan"]["predicted_units"], atol=1e-4)

@@ -52,6 +52,7 @@ FP_INPUTS = (*STRIDE_INPUTS, "brake", "descent")
 throttles: "brake", over BRAKE_WINDOW around the touchdown (thrust against the compression: the headline hop's leg
 strikes its end-stop at about 0.9 m/s in MuJoCo), and "descent", over the descending flight before that window (it
 moves the touchdown's time: ``fixed_point``'s touchdown-phase rule)."""
+BRAKE, DESCENT = FP_INPUTS.index("brake"), FP_INPUTS.index("descent")
 FP_STEPS = np.array([*STRIDE_STEPS, 0.02, 0.01])
 """One unit of each of FP_INPUTS: STRIDE_STEPS, then 0.02 and 0.01 throttle."""
 BRAKE_WINDOW = (-2, 4)
@@ -183,11 +184,10 @@ def stride_throttle(
         u *= 1.0 + pulse
     if s0 <= c < s1:
         u += np.array([stance_diff, -stance_diff])
-    brake, descent = FP_INPUTS.index("brake"), FP_INPUTS.index("descent")
-    if len(dv) > brake and s0 + BRAKE_WINDOW[0] <= c < s0 + BRAKE_WINDOW[1]:
-        u += dv[brake]
-    if len(dv) > descent and d0 <= c < s0 + BRAKE_WINDOW[0]:
-        u += dv[descent]
+    if len(dv) > BRAKE and s0 + BRAKE_WINDOW[0] <= c < s0 + BRAKE_WINDOW[1]:
+        u += dv[BRAKE]
+    if len(dv) > DESCENT and d0 <= c < s0 + BRAKE_WINDOW[0]:
+        u += dv[DESCENT]
     if d0 <= c < d1 or a0 <= c < a1:
         offset = lean if c < d1 else ascent_pitch
         d = gains.pitch * (state[0] - ref[0] - offset) + gains.pitch_rate * (state[1] - ref[1])

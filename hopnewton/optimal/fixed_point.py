@@ -33,6 +33,7 @@ import numpy as np
 from hopnewton.fields import check_numbers
 from hopnewton.optimal.apex_hops import start_state
 from hopnewton.optimal.closed_loop import (
+    DESCENT,
     FP_INPUTS,
     OUTPUT_SCALES,
     STATE_NAMES,
@@ -53,7 +54,6 @@ target (wrapped to half a step) in ``phase_scale``; the leg's compression speed 
 in ``compression_speed_scale``; the power over the floor in ``power_scale_w`` (the last two 0 where their scale is)."""
 PERIODIC = 5
 """The first PERIODIC of FP_RESIDUALS are the periodicity residuals."""
-DESCENT = FP_INPUTS.index("descent")
 DESCENT_SLACK = 0.05
 """A descent input this far below zero is taken as zero by ``phase_rule`` (the arrival then off by at most
 0.05 ms) rather than moved a millisecond later."""

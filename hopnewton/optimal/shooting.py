@@ -22,6 +22,7 @@ import numpy as np
 
 from hopnewton.optimal.apex_hops import start_state
 from hopnewton.optimal.closed_loop import (
+    DESCENT,
     FP_INPUTS,
     OUTPUT_SCALES,
     StrideGains,
@@ -37,7 +38,7 @@ from hopnewton.optimal.closed_loop import (
 )
 from hopnewton.optimal.problem import HopSolution
 
-SHOT_INPUTS = tuple(k for k in range(len(FP_INPUTS)) if FP_INPUTS[k] != "descent")
+SHOT_INPUTS = tuple(k for k in range(len(FP_INPUTS)) if k != DESCENT)
 """Indices into FP_INPUTS of the inputs solved for per hop (all but the descent, which the phase rule sets)."""
 
 
@@ -55,6 +56,11 @@ class ShootingConfig:
     """Forward-difference step of the inputs [FP_STEPS units]."""
     batch: int = 12
     """Envs of the planning hopper (one base, len(SHOT_INPUTS) differences, the rest dampings)."""
+
+
+def _units(q: np.ndarray, qd: np.ndarray, duration_s: float, model: StrideModel) -> np.ndarray:
+    """A hop's outputs (``hop_outputs``, from its end state q, qd) minus the fixed point's, in OUTPUT_SCALES units."""
+    return (hop_outputs(q, qd, duration_s) - model.y_star) / OUTPUT_SCALES
 
 
 def _candidates(model: StrideModel, s: np.ndarray, inputs: list[np.ndarray]) -> list[np.ndarray]:
@@ -87,7 +93,7 @@ def plan_hop(
         )
         r = np.array(
             [
-                (hop_outputs(h["q"], h["qd"], h["duration_s"]) - model.y_star) / OUTPUT_SCALES
+                _units(h["q"], h["qd"], h["duration_s"], model)
                 if h["apex"] and not h["fell"]
                 else np.full(len(OUTPUT_SCALES), 1e3)
                 for h in hops[: len(vs)]
@@ -131,18 +137,17 @@ def shooting_closed_loop(
     cfg: ShootingConfig | None = None,
     device: str = "cpu",
     log=None,
-    traces: list | None = None,
 ) -> dict:
     """``hops`` hops in MuJoCo from the fixed point's apex (``model``: ``fixed_point.fixed_point_model``'s), each
     with the inputs ``plan_hop`` finds from its start (from the LQR's and the phase rule's, ``stride_inputs``). The
-    record of ``closed_loop.closed_loop``'s ``summary`` (``closed_loop_summary``), each hop with its plan; each hop's
-    traces (``ApexHopper.hop``'s) appended to ``traces`` where given."""
+    output of ``closed_loop.closed_loop``: the traces of all hops (``hop_traces``) and ``summary``
+    (``closed_loop_summary``), each hop with its plan."""
     from hopnewton.optimal.apex_hops import ApexHopper
 
     cfg = cfg or ShootingConfig()
     hopper, planner = ApexHopper(device), ApexHopper(device, num_envs=cfg.batch)
     hopper.reset(*start_state(model.s_star), model.omega0)
-    per_hop = []
+    per_hop, traces = [], []
     for n in range(hops):
         start = hopper.state()
         omega = hopper.omega.numpy()[0].copy()
@@ -150,11 +155,10 @@ def shooting_closed_loop(
         v, plan = plan_hop(planner, solution, model, gains, (start[0], start[1], omega), v0, cfg)
         hop = hopper.hop(controlled_step(solution, v, model, gains, hopper), 2 * solution.n_ctrl)
         end = hopper.state()
-        if traces is not None:
-            traces.append(hop)
+        traces.append(hop)
         q_end = end[0].copy()
         q_end[0] -= start[0][0]
-        achieved = (hop_outputs(q_end, end[1], hop["duration_s"]) - model.y_star) / OUTPUT_SCALES
+        achieved = _units(q_end, end[1], hop["duration_s"], model)
         per_hop.append({**hop_record(hop, start, end, v, solution), "plan": plan, "achieved_units": achieved.tolist()})
         if log is not None:
             h = per_hop[-1]
@@ -165,7 +169,7 @@ def shooting_closed_loop(
             )
         if per_hop[-1]["fell"]:
             break
-    return closed_loop_summary(per_hop, solution, gains, model, hops)
+    return {**hop_traces(traces), "summary": closed_loop_summary(per_hop, solution, gains, model, hops)}
 
 
 @dataclass(frozen=True)
@@ -221,9 +225,7 @@ def fixed_point_closed_loop(
     if run.roll is not None:
         gains = replace(gains, roll=run.roll[0], roll_rate=run.roll[1], roll_lean=run.roll[2])
     if run.plan:
-        traces = []
-        summary = shooting_closed_loop(solution, hops, model, gains, device=device, log=log, traces=traces)
-        out = {**hop_traces(traces), "summary": summary}
+        out = shooting_closed_loop(solution, hops, model, gains, device=device, log=log)
     else:
         out = closed_loop(solution, hops, gains, device, model)
     out["summary"]["fixed_point"] = report

@@ -34,7 +34,7 @@ print(
     f"{sol.mean_power_w:.4f} W; outputs (pitch, pitch rate, v_x, z, mean v_x) - the fixed point's, in units"
 )
 t0 = time.perf_counter()
-s = shooting_closed_loop(sol, hops, model, gains, log=print)
+s = shooting_closed_loop(sol, hops, model, gains, log=print)["summary"]
 print(
     f"{s['hops_run']} of {hops} hops, fell {s['fell']}, {s['mean_power_w']:.4f} W ({100 * s['excess_over_floor']:+.1f} "
     f"% over the floor) over the hops before a fall, {s['periodic_hops']} hops within one unit "
