@@ -260,6 +260,33 @@ def test_solve_cells_continues_from_the_last_periodic_hop(tmp_path, monkeypatch)
     assert calls[-1] == (1.25, 1.0)
 
 
+def test_solve_cells_does_not_repeat_a_stage(tmp_path, monkeypatch):
+    """Where the midpoint retry fails too, the failed stage would come next from the same hop again: the solve is
+    deterministic, so it is skipped (docs/optimal_logs/cells_v6.log solved 1.60417 m/s twice from one hop)."""
+    import json
+    from types import SimpleNamespace
+
+    from hopnewton.optimal import optimal_hop as oh
+
+    calls = []
+
+    def fake_run(vx, z, args, warm, fig_name=None, log=print):
+        calls.append((vx, warm.vx_cmd_m_s))
+        sol = SimpleNamespace(vx_cmd_m_s=vx, x=np.zeros(13), n_ctrl=4)
+        return _hop(vx, z, vx == 1.0, 1.0 + vx / 10), sol
+
+    monkeypatch.setattr(oh, "run_command", fake_run)
+    warm = tmp_path / "warm.json"
+    warm.write_text(json.dumps(_hop(0.5, 0.5, True, 1.0)))
+    args = oh.parse_args(["--cells", "1:0.5", "--warm", str(warm), "--out", str(tmp_path / "out")])
+    args.out.mkdir()
+    lines = []
+    (record,) = oh.solve_cells(args, log=lines.append)
+    assert calls == [(0.75, 0.5), (0.625, 0.5), (1.0, 0.5)]
+    assert "  0.75 m/s from 0.5 m/s was solved above: not again" in lines
+    assert record["vx_cmd_m_s"] == 1.0 and record["feasible"] and record["continuation"] == [0.75, 0.625, 1.0]
+
+
 def test_a_bad_warm_file_is_one_line(tmp_path, capsys):
     from hopnewton.optimal.optimal_hop import main
 

@@ -485,15 +485,20 @@ def solve_cells(args: OptimalArgs, log=print) -> list[dict]:
             pending = continuation(v_last, vx, args.ramp)
             origin = f"the periodic hop at {v_last:g} m/s of {start.get('source', 'this run')}"
         log(f"cell ({vx:g} m/s, {z:g} m): from {origin}, stages {pending}")
-        stages, refines, record = [], args.refine, None
+        stages, refines, record, tried = [], args.refine, None, {}
         while pending:
             v = pending.pop(0)
+            if (v, v_last) in tried:  # the same stage from the same hop: the solve is deterministic
+                log(f"  {v:g} m/s from {v_last:g} m/s was solved above: not again")
+                record = tried[v, v_last]
+                continue
             record, sol = run_command(v, z, args, warm, fig_name=f"hop_vx{v:g}_z{z:g}.png", log=log)
             record["warm_from"] = origin if not stages else f"this run's {v_last:g} m/s stage"
             path = args.out / f"hop_vx{v:g}_z{z:g}.json"
             path.write_text(json.dumps(record, indent=1, default=jsonable))
             pool.append({**record, "source": str(path)})
             stages.append(v)
+            tried[v, v_last] = record
             if record["feasible"]:
                 warm, v_last = sol, v
             elif refines > 0 and abs(v - v_last) > 0.05:
