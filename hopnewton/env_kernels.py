@@ -215,11 +215,6 @@ def episode_accumulate_kernel(
 
 
 @wp.func
-def uniform(state: wp.uint32, lo: float, hi: float) -> float:
-    return lo + (hi - lo) * wp.randf(state)
-
-
-@wp.func
 def curriculum_top(vx_range: wp.vec2, vx_max: wp.array[float]) -> float:
     """The top of the sampled command range: the curriculum's bound, kept inside ``vx_range``."""
     return wp.max(vx_range[0], wp.min(vx_range[1], vx_max[0]))
@@ -256,32 +251,32 @@ def sample_reset_kernel(
     if not done[env]:
         return
     state = wp.rand_init(seed, env + done.shape[0] * counter[0])
-    vx_cmd = uniform(state, vx_range[0], curriculum_top(vx_range, vx_max))
+    vx_cmd = wp.randf(state, vx_range[0], curriculum_top(vx_range, vx_max))
     v_x_cmd[env] = vx_cmd
-    z_tgt[env] = uniform(state, z_range[0], z_range[1])
+    z_tgt[env] = wp.randf(state, z_range[0], z_range[1])
     # Small random attitude: rotation about a random horizontal axis by up to `tilt`.
-    axis_angle = uniform(state, 0.0, 2.0 * wp.pi)
-    angle = uniform(state, 0.0, tilt)
+    axis_angle = wp.randf(state, 0.0, 2.0 * wp.pi)
+    angle = wp.randf(state, 0.0, tilt)
     q_tilt = wp.quat_from_axis_angle(wp.vec3(wp.cos(axis_angle), wp.sin(axis_angle), 0.0), angle)
-    q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), uniform(state, -yaw, yaw)) * q_tilt
+    q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), wp.randf(state, -yaw, yaw)) * q_tilt
     joint_q[env, 0] = 0.0
     joint_q[env, 1] = 0.0
-    joint_q[env, 2] = uniform(state, init_z[0], init_z[1])
+    joint_q[env, 2] = wp.randf(state, init_z[0], init_z[1])
     joint_q[env, 3] = q[0]
     joint_q[env, 4] = q[1]
     joint_q[env, 5] = q[2]
     joint_q[env, 6] = q[3]
     joint_q[env, 7] = 0.0
-    joint_qd[env, 0] = vx_cmd * uniform(state, init_vx_frac[0], init_vx_frac[1])
+    joint_qd[env, 0] = vx_cmd * wp.randf(state, init_vx_frac[0], init_vx_frac[1])
     joint_qd[env, 1] = 0.0
-    joint_qd[env, 2] = uniform(state, init_vz[0], init_vz[1])
+    joint_qd[env, 2] = wp.randf(state, init_vz[0], init_vz[1])
     for k in range(3):
-        joint_qd[env, 3 + k] = uniform(state, -rate, rate)
+        joint_qd[env, 3 + k] = wp.randf(state, -rate, rate)
     joint_qd[env, 6] = 0.0
     for i in range(4):
         g = 1.0
         if randomize_gain == 1:
-            g = uniform(state, gain_range[0], gain_range[1])
+            g = wp.randf(state, gain_range[0], gain_range[1])
         gain[env, i] = g
         throttle_prev[env, i] = 0.0
         omega[env, i] = 0.0
@@ -304,8 +299,8 @@ def resample_commands_kernel(
     env = wp.tid()
     if every_steps > 0 and episode_length[env] > 0 and episode_length[env] % every_steps == 0:
         state = wp.rand_init(seed + 7919, env + episode_length.shape[0] * counter[0])
-        v_x_cmd[env] = uniform(state, vx_range[0], curriculum_top(vx_range, vx_max))
-        z_tgt[env] = uniform(state, z_range[0], z_range[1])
+        v_x_cmd[env] = wp.randf(state, vx_range[0], curriculum_top(vx_range, vx_max))
+        z_tgt[env] = wp.randf(state, z_range[0], z_range[1])
 
 
 @wp.kernel
