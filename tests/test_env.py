@@ -161,11 +161,13 @@ def test_drop_gains_no_energy_at_the_evaluated_restitutions():
     assert (body <= 0.35 + 1.0 / (2 * 9.81) + 1e-3).all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known defect (docs/MODEL.md): at damping ratio 0.3, the floor of the training "
-    "randomization, the 2 ms soft contact at 1 ms steps adds energy (the body rises to 0.63 m)",
-)
-def test_drop_gains_no_energy_at_the_randomization_floor():
-    body, _ = _drop([EnvConfig().randomization.contact_dampratio[0]])
-    assert body[0] <= 0.35 + 1.0 / (2 * 9.81) + 1e-3
+@pytest.mark.parametrize("v0", [-1.0, -2.0, -3.0])
+def test_drop_gains_no_energy_over_the_training_randomization(v0):
+    """No passive drop gains energy at any contact damping ratio of the training randomization (its floor, points
+    inside, its top) nor down to 0.2 (docs/MODEL.md §4: the asset's former 2 ms contact rose to 0.63 m from 0.401 m of
+    specific energy at 0.3, and 2.3 m at 0.2)."""
+    lo, hi = EnvConfig().randomization.contact_dampratio
+    ratios = [0.2, 0.25, lo, 0.33, 0.36, 0.5, hi]
+    body, _ = _drop(ratios, v0=v0, steps=200)
+    start_energy = 0.35 + v0**2 / (2 * 9.81)
+    assert (body <= start_energy + 1e-3).all(), dict(zip(ratios, body.round(3), strict=True))

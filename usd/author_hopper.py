@@ -61,9 +61,14 @@ LEG_DAMPING_NS_M = 0.05
 LEG_LIMIT_STIFFNESS = 1.0e4
 LEG_LIMIT_DAMPING = 10.0
 # MuJoCo contact and limit softness (solref = time constant [s], damping ratio). The default 0.02 s
-# lets the 10 g foot sink ~1.5 cm under the leg force; 2 ms (two physics steps, the stiffest MuJoCo
-# allows at 1 kHz) keeps it near 3 mm. Damping ratio 1: a plastic (non-bouncing) foot impact.
-CONTACT_SOLREF = (0.002, 1.0)
+# lets the 10 g foot sink ~1.5 cm under the leg force. The contact's 4 ms (four physics steps at 1 kHz)
+# keeps it at 2-5 mm and, unlike 2 ms, never gives energy back: at 2 ms a damping ratio of 0.2-0.33
+# bounced a passive drop above its starting energy, at 4 ms no ratio from 0.2 to 1 does (docs/MODEL.md
+# §4). Damping ratio 1: a plastic (non-bouncing) foot impact; the env randomizes it per env.
+CONTACT_SOLREF = (0.004, 1.0)
+# The leg's end stops keep the stiffest softness MuJoCo allows at 1 kHz (2 ms, two steps); their damping
+# ratio stays 1, where 2 ms loses energy.
+LIMIT_SOLREF = (0.002, 1.0)
 FRICTION = 0.8
 RESTITUTION = 0.0
 INITIAL_HEIGHT_M = 0.4
@@ -189,7 +194,7 @@ def author(path: Path) -> None:
     prim.CreateAttribute("newton:damping", Sdf.ValueTypeNames.Float).Set(LEG_DAMPING_NS_M)
     prim.CreateAttribute("newton:limitStiffness", Sdf.ValueTypeNames.Float).Set(LEG_LIMIT_STIFFNESS)
     prim.CreateAttribute("newton:limitDamping", Sdf.ValueTypeNames.Float).Set(LEG_LIMIT_DAMPING)
-    prim.CreateAttribute("mjc:solreflimit", Sdf.ValueTypeNames.Double2).Set(Gf.Vec2d(*CONTACT_SOLREF))
+    prim.CreateAttribute("mjc:solreflimit", Sdf.ValueTypeNames.Double2).Set(Gf.Vec2d(*LIMIT_SOLREF))
 
     path.write_text(stage.GetRootLayer().ExportToString())
 
