@@ -164,8 +164,9 @@ def last_checkpoint(cand_dir: Path, task: str) -> Path | None:
     return max(found, key=_iteration) if found else None
 
 
-def training_complete(ckpt: Path | None) -> bool:
-    """The run of this checkpoint ran its whole budget (record.json: its last call was not stopped early)."""
+def training_complete(ckpt: Path | None, target: int | None = None) -> bool:
+    """The run of this checkpoint has done ``target`` iterations (None: its own budget, config.json's
+    max_iterations), by its record.json."""
     if ckpt is None:
         return False
     record = ckpt.parent / "record.json"
@@ -173,9 +174,9 @@ def training_complete(ckpt: Path | None) -> bool:
     if not record.is_file() or not config.is_file():
         return False
     rec = json.loads(record.read_text())
-    budget = json.loads(config.read_text()).get("max_iterations")
+    goal = target or json.loads(config.read_text()).get("max_iterations")
     done = rec.get("start_iteration", 0) + rec.get("iterations", 0)
-    return budget is not None and done >= budget and _iteration(ckpt) + 1 >= budget
+    return goal is not None and done >= goal and _iteration(ckpt) + 1 >= goal
 
 
 def train_command(sweep: Sweep, cand: Candidate, args, ckpt: Path | None) -> list[str]:
@@ -331,7 +332,7 @@ def run_sweep(args) -> list[dict]:
         jobs = []
         for c in cands:
             ckpt = last_checkpoint(args.out / c.name, sweep.task)
-            if training_complete(ckpt) and not args.max_iterations:
+            if training_complete(ckpt, args.max_iterations):
                 print(f"[sweep] {c.name}: training complete ({ckpt.name})", flush=True)
                 continue
             label_commit = f"{commit}+{_inside(c.task_file, REPO_ROOT) or c.task_file}" if c.task_file else commit

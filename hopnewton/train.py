@@ -11,6 +11,7 @@ with seed ``seed + RANK``; rsl-rl averages gradients over NCCL and only rank 0 l
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 import json
 import os
@@ -173,7 +174,8 @@ def train(args: TrainArgs) -> Path | None:
     weights = args.resume or init_from
     if weights and world_size() == 1:  # a checkpoint of another shape fails here, before the run dir exists
         with contextlib.redirect_stdout(io.StringIO()):
-            probe = OnPolicyRunner(env, ppo_cfg, None, device=env_cfg.device)
+            # a copy: the runner writes keys into its cfg (multi_gpu), which config.json must not record
+            probe = OnPolicyRunner(env, copy.deepcopy(ppo_cfg), None, device=env_cfg.device)
         load_checkpoint(probe, weights, env_cfg.device)
     config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
     config["init_from"] = portable_path(init_from) if init_from else None

@@ -146,9 +146,10 @@ def _drop(dampratios, v0: float = -1.0, z0: float = 0.35, steps: int = 150):
 
 
 def test_contact_damping_reaches_the_solver():
-    """The damping ratio changes mujoco_warp's contact, not only the env's array: at 0.3 the foot rebounds 2.5x as
-    high as at 1.0 (0.50 against 0.20 m, measured)."""
-    _, foot = _drop([0.3, 1.0])
+    """The damping ratio changes mujoco_warp's contact, not only the env's array: at 0.1 the foot rebounds 3.3x as
+    high as at 1.0 (0.69 against 0.21 m, measured with the asset's 4 ms contact; from 0.2 to 1.0 the rebound moves
+    by 6 % only, docs/MODEL.md §4)."""
+    _, foot = _drop([0.1, 1.0])
     assert foot[0] > 2.0 * foot[1]
 
 

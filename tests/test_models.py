@@ -43,7 +43,12 @@ def test_committed_model_config_equals_task_defaults(task):
     # value that trained then: once a default differs from that, the committed models must be retrained
     saved_env = with_current_names(env_cfg, saved["env"])
     assert _without_asset_path(saved_env) == _without_asset_path(to_jsonable(env_cfg))
-    assert saved["ppo"] == to_jsonable(ppo_cfg)
+    saved_ppo = dict(saved["ppo"])
+    # runs resumed before train.py gave rsl-rl's probe runner a copy recorded the key it adds (None: one GPU)
+    assert saved_ppo.pop("multi_gpu", None) is None
+    # the run folder's name (--run-name, a call option like --log-root) is not part of the recipe
+    saved_ppo["run_name"] = to_jsonable(ppo_cfg)["run_name"]
+    assert saved_ppo == to_jsonable(ppo_cfg)
     assert record["command"].split()[:4] == ["python", "scripts/train.py", "--task", task]
     # nothing that changes what is trained: no override, budget, size, seed or preset; the training may go on over
     # several calls, each the first command plus --resume of the previous call's last checkpoint

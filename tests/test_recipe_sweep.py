@@ -1,5 +1,5 @@
-"""The candidate recipes of docs/runs/recipe_sweep/ stay drop-in replacements of tasks/hop_forward.py: each builds a
-valid config under today's code, differs from the task only where its docstring says, and leaves the ablations alone."""
+"""The candidate recipes of docs/runs/recipe_sweep/ (sweep s2 and the earlier v1-v4) stay drop-in replacements of
+tasks/hop_forward.py: each builds a valid config under today's code and leaves the ablations and PPO config alone."""
 
 import importlib.util
 from pathlib import Path
@@ -10,7 +10,9 @@ from hopnewton import REPO_ROOT
 from hopnewton.config import to_jsonable
 from tasks import hop_forward
 
-CANDIDATES = sorted((REPO_ROOT / "docs" / "runs" / "recipe_sweep" / "candidates").glob("v*_hop_forward.py"))
+SWEEP = REPO_ROOT / "docs" / "runs" / "recipe_sweep"
+CANDIDATES = sorted((SWEEP / "s2" / "candidates").glob("r*.py"))
+EARLIER = sorted((SWEEP / "candidates").glob("v*_hop_forward.py"))
 
 
 def _load(path: Path):
@@ -30,35 +32,50 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def test_there_are_four_candidates():
-    assert [p.name for p in CANDIDATES] == [f"v{k}_hop_forward.py" for k in range(1, 5)]
+def _changed(cfg, base) -> dict:
+    a, b = _flat(to_jsonable(cfg)), _flat(to_jsonable(base))
+    return {k: v for k, v in a.items() if v != b.get(k, object())}
 
 
-@pytest.mark.parametrize("path", CANDIDATES, ids=lambda p: p.stem)
+def test_the_sweep_spec_names_every_candidate():
+    from hopnewton.sweep import load_sweep
+
+    sweep = load_sweep(SWEEP / "s2" / "sweep.toml")
+    assert sweep.task == "hop_forward"
+    assert sorted(c.task_file for c in sweep.candidates) == [p.resolve() for p in CANDIDATES]
+
+
+@pytest.mark.parametrize("path", CANDIDATES + EARLIER, ids=lambda p: p.stem)
 def test_candidate_is_a_drop_in_hop_forward(path):
+    """Each candidate builds a valid config, and swapping it in leaves the ablations and the PPO config alone."""
     c = _load(path)
     cfg = c.env_config()
     cfg.validate()  # fields assigned after construction, checked as HopEnv will
     # the ablations take their one change from ablation_base(): swapping the file must not change them
     assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
     assert c.ppo_config() == hop_forward.ppo_config()
-    changed = {
-        k: v
-        for k, v in _flat(to_jsonable(cfg)).items()
-        if v != _flat(to_jsonable(hop_forward.env_config())).get(k, object())
-    }
-    allowed = {"curriculum.enabled", "randomization.contact_dampratio", "reward.sigma_v", "reward.w_waste"}
-    assert changed and set(changed) <= allowed, changed
-    assert changed["curriculum.enabled"] is True
-    assert changed["randomization.contact_dampratio"] == [0.36, 1.0]
+    # every candidate changes only the reward shape, the curriculum and the contact randomization
+    allowed = ("curriculum.", "reward.sigma_v", "reward.w_waste", "randomization.contact_dampratio")
+    changed = _changed(cfg, hop_forward.ablation_base())
+    assert changed and all(k.startswith(allowed) for k in changed), changed
     budget = c.budget()
-    assert budget.max_iterations == 600 and budget.cuda_num_envs == 4096
+    assert budget.cuda_num_envs == 4096
     assert (budget.cpu_init_from, budget.cpu_max_iterations) == ("hop_in_place", 800)
 
 
-def test_candidates_cross_sigma_v_with_w_waste():
-    grid = {(c.env_config().reward.sigma_v, c.env_config().reward.w_waste) for c in map(_load, CANDIDATES)}
-    assert grid == {(0.25, 0.3), (0.35, 0.3), (0.25, 0.5), (0.35, 0.5)}
+@pytest.mark.parametrize("path", CANDIDATES, ids=lambda p: p.stem)
+def test_s2_candidates_train_on_the_fixed_contact(path):
+    """Sweep s2 runs on the 4 ms contact, which adds no energy down to 0.2 (docs/MODEL.md §4): no damping floor."""
+    c = _load(path)
+    assert "randomization.contact_dampratio" not in _changed(c.env_config(), hop_forward.ablation_base())
+    assert c.budget().max_iterations == 600
+
+
+def test_the_s2_winner_is_the_task_default():
+    """r3_curfast ranked first (docs/runs/recipe_sweep/s2/gpu/ranking.md) and is tasks/hop_forward.py's recipe."""
+    winner = _load(SWEEP / "s2" / "candidates" / "r3_curfast.py")
+    assert to_jsonable(winner.env_config()) == to_jsonable(hop_forward.env_config())
+    assert winner.budget() == hop_forward.budget()
 
 
 def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):

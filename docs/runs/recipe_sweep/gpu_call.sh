@@ -16,7 +16,9 @@ shift 2
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT" /tmp/sweep
 export PYTHONPATH=/tmp/site:$PWD WARP_CACHE_PATH=/tmp/warpcache
-export HOPNEWTON_COMMIT=$(cat .gpujobs/commit 2>/dev/null || echo unknown)
+# the commit of the first call that carried .gpujobs/commit holds for the later calls on this machine
+[ -f .gpujobs/commit ] && cp .gpujobs/commit /tmp/sweep/.commit
+export HOPNEWTON_COMMIT=$(cat /tmp/sweep/.commit 2>/dev/null || echo unknown)
 if [ ! -d /tmp/warpcache ] && [ -f .gpujobs/warpcache.tgz ]; then
   mkdir -p /tmp/warpcache && tar -xzf .gpujobs/warpcache.tgz -C /tmp/warpcache
 fi
