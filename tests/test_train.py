@@ -292,3 +292,24 @@ def test_export_checkpoint_matches_end_of_run_export(first_run, tmp_path):
     b = torch.jit.load(str(first_run / "exported" / "policy.pt"))(obs)
     torch.testing.assert_close(a, b)
     assert paths["onnx"].is_file()
+
+
+def test_cpu_training_takes_the_cores_the_load_leaves():
+    """Without OMP_NUM_THREADS a CPU training takes the cores left free by the last minute's load (at least one); with
+    it, torch's own choice stands. So two trainings started one after the other on 2 cores take one each."""
+    from hopnewton.train import cpu_threads
+
+    def load(x):
+        return lambda: (x, x, x)
+
+    assert cpu_threads({}, lambda: 2, load(0.1)) == 2
+    assert cpu_threads({}, lambda: 2, load(1.0)) == 1  # another training runs
+    assert cpu_threads({}, lambda: 2, load(5.0)) == 1
+    assert cpu_threads({}, lambda: 16, load(3.6)) == 12
+    assert cpu_threads({}, lambda: None, load(0.0)) == 1
+    assert cpu_threads({"OMP_NUM_THREADS": "3"}, lambda: 2, load(0.0)) is None
+
+    def no_loadavg():
+        raise OSError("no load average here")
+
+    assert cpu_threads({}, lambda: 4, no_loadavg) == 4
