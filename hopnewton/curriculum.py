@@ -34,10 +34,9 @@ class CommandCurriculum:
     """{field: the value that trains as before the field existed}: a saved config without the field has it."""
 
     enabled: bool = False
-    """Off by default: the committed models were trained without it, and on one H100 it did not yet make a
-    hop_forward that tracks the whole range within the recipe's budget (docs/TRAINING.md, "The command
-    curriculum"). ``env.curriculum.enabled=True`` turns it on. Off, commands span the whole ``vx_cmd_range`` from
-    the start (the paper's setting), exactly as before the curriculum existed."""
+    """Off in ``EnvConfig``; ``hop_forward`` turns it on (from 0.5 m/s in steps of 0.5 m/s, docs/TRAINING.md, sweep
+    s2). Off, commands span the whole ``vx_cmd_range`` from the start (the paper's setting), exactly as before the
+    curriculum existed."""
     start_vx: float = 0.25
     """Initial upper bound of v_x_cmd [m/s] (clamped into ``vx_cmd_range``)."""
     step_vx: float = 0.25

@@ -50,6 +50,28 @@ from hopnewton.sim import HopperSim
 # --------------------------------------------------------------------------------------------------- env
 
 
+def sample_reset_inputs(cfg: EnvConfig, done, counter, vx_cmd_max) -> list:
+    """The inputs of ``sample_reset_kernel`` for ``cfg``: which envs reset (``done``), the reset counter that seeds
+    their draws, the curriculum's bound, and the config's ranges."""
+    rc = cfg.randomization
+    return [
+        done,
+        cfg.seed,
+        counter,
+        wp.vec2(*cfg.vx_cmd_range),
+        vx_cmd_max,
+        wp.vec2(*cfg.z_tgt_range),
+        wp.vec2(*cfg.init_z_range),
+        wp.vec2(*cfg.init_vz_range),
+        wp.vec2(*cfg.init_vx_fraction),
+        cfg.init_tilt_rad,
+        cfg.init_yaw_rad,
+        cfg.init_rate_rad_s,
+        wp.vec2(*rc.motor_gain),
+        int(rc.enabled),
+    ]
+
+
 class HopEnv:
     """rsl-rl VecEnv of ``cfg.num_envs`` hoppers. See the module docstring for one step."""
 
@@ -212,26 +234,10 @@ class HopEnv:
 
     def _reset_done(self) -> None:
         cfg, n = self.cfg, self.num_envs
-        rc = cfg.randomization
         self._launch(
             sample_reset_kernel,
             n,
-            [
-                self.done,
-                cfg.seed,
-                self.counter,
-                wp.vec2(*cfg.vx_cmd_range),
-                self.vx_cmd_max,
-                wp.vec2(*cfg.z_tgt_range),
-                wp.vec2(*cfg.init_z_range),
-                wp.vec2(*cfg.init_vz_range),
-                wp.vec2(*cfg.init_vx_fraction),
-                cfg.init_tilt_rad,
-                cfg.init_yaw_rad,
-                cfg.init_rate_rad_s,
-                wp.vec2(*rc.motor_gain),
-                int(rc.enabled),
-            ],
+            sample_reset_inputs(cfg, self.done, self.counter, self.vx_cmd_max),
             [
                 self.reset_q,
                 self.reset_qd,

@@ -11,6 +11,7 @@ Coverage is a Kolmogorov-Smirnov distance to the uniform distribution on the doc
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -18,7 +19,7 @@ import pytest
 import warp as wp
 
 import tasks
-from hopnewton.env import HopEnv
+from hopnewton.env import HopEnv, sample_reset_inputs
 from hopnewton.env_kernels import resample_commands_kernel, sample_reset_kernel
 
 N = 4096
@@ -36,28 +37,17 @@ def _launch_reset(cfg, counter: int, n: int = N, seed: int | None = None) -> dic
     """One ``sample_reset_kernel`` launch over ``n`` done envs at the given reset counter: each draw it makes."""
     dev = "cpu"
     zeros = lambda shape, dtype=float: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
-    rc = cfg.randomization
     q, qd = zeros((n, 8)), zeros((n, 7))
     vx, z, gain = zeros(n), zeros(n), zeros((n, 4))
+    done = wp.array(np.ones(n, bool), dtype=wp.bool, device=dev)
+    counter_arr = wp.array([counter], dtype=wp.int32, device=dev)
+    top = wp.array([cfg.vx_cmd_range[1]], dtype=float, device=dev)  # the whole range (curriculum at its top)
+    if seed is not None:
+        cfg = dataclasses.replace(cfg, seed=seed)
     wp.launch(
         sample_reset_kernel,
         dim=n,
-        inputs=[
-            wp.array(np.ones(n, bool), dtype=wp.bool, device=dev),
-            cfg.seed if seed is None else seed,
-            wp.array([counter], dtype=wp.int32, device=dev),
-            wp.vec2(*cfg.vx_cmd_range),
-            wp.array([cfg.vx_cmd_range[1]], dtype=float, device=dev),  # the whole range (curriculum at its top)
-            wp.vec2(*cfg.z_tgt_range),
-            wp.vec2(*cfg.init_z_range),
-            wp.vec2(*cfg.init_vz_range),
-            wp.vec2(*cfg.init_vx_fraction),
-            cfg.init_tilt_rad,
-            cfg.init_yaw_rad,
-            cfg.init_rate_rad_s,
-            wp.vec2(*rc.motor_gain),
-            int(rc.enabled),
-        ],
+        inputs=sample_reset_inputs(cfg, done, counter_arr, top),
         outputs=[q, qd, vx, z, gain, zeros((n, 4)), zeros((n, 4)), zeros(n, wp.int32), zeros(n, wp.vec3)],
         device=dev,
     )
