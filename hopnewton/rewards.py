@@ -48,6 +48,8 @@ class RewardConfig:
 
     RENAMED_FIELDS: ClassVar[dict[str, str]] = {"w_eff": "w_waste"}
     """{old name: new name} of renamed fields: a saved config (config.json) with an old name still loads."""
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {"waste_by_tracking": False}
+    """{field: the value that trains as before the field existed}: a saved config without the field had it."""
 
     w_manifold: float = 6.0
     """Energy-manifold reward weight, the paper's w_e (Table II)."""
@@ -93,6 +95,10 @@ class RewardConfig:
     phase_below_manifold_only: bool = True
     """Pay the phase term only while the specific energy is below the target (E < z_tgt): injected work is rewarded
     only where it moves the state toward the manifold, so it can never pay to overshoot it."""
+    waste_by_tracking: bool = False
+    """Scale the waste term by the tracking term: -P_waste * vel_track, so a policy that runs slower than its
+    command saves less by cutting power and saving power cannot pay for running slow (an option beyond the paper,
+    for the recipe search; docs/TRAINING.md). False: the paper's -P_waste."""
     manifold_spring_energy: bool = True
     """Add the leg spring's stored energy to the specific energy, E = z + v_z^2/(2 g) + k q^2/(2 m g) (the SLIP
     model's full mechanical energy over m g), so E stays on the manifold through a lossless stance instead of
@@ -139,6 +145,7 @@ class RewardWeights:
     phase_below_manifold_only: wp.int32
     spring_energy_per_q2: wp.float32
     """k / (2 m g) [1/m] when RewardConfig.manifold_spring_energy, else 0."""
+    waste_by_tracking: wp.int32
 
 
 def spring_energy_per_q2(cfg: RewardConfig, leg_stiffness_n_m: float, mass_kg: float, g: float) -> float:
@@ -166,6 +173,7 @@ def reward_weights(
     rw.phase_stance_only = int(cfg.phase_stance_only)
     rw.phase_below_manifold_only = int(cfg.phase_below_manifold_only)
     rw.spring_energy_per_q2 = spring_energy_per_q2(cfg, leg_stiffness_n_m, mass_kg, g)
+    rw.waste_by_tracking = int(cfg.waste_by_tracking)
     return rw
 
 
@@ -282,6 +290,10 @@ def reward_terms_kernel(
     q = leg_q[env]
     energy = specific_energy(z, v[2], weights.g) + weights.spring_energy_per_q2 * q * q
 
+    track = vel_track_term(v[0], v[1], v_x_cmd[env], weights.sigma_v)
+    waste = -p_waste
+    if weights.waste_by_tracking != 0:
+        waste = waste * track
     t = TermVec(
         manifold_term(energy, z_tgt[env], weights.lambda_e),
         naive_term(z, z_tgt[env], weights.lambda_e),
@@ -293,8 +305,8 @@ def reward_terms_kernel(
             weights.phase_stance_only,
             weights.phase_below_manifold_only,
         ),
-        -p_waste,
-        vel_track_term(v[0], v[1], v_x_cmd[env], weights.sigma_v),
+        waste,
+        track,
         -v[1] * v[1],
         heading_term(quat_w[env]),
         -w_z * w_z,
@@ -408,7 +420,6 @@ def reward_terms_np(
         "manifold": np.exp(-cfg.lambda_e * (energy - z_tgt) ** 2),
         "naive": np.exp(-cfg.lambda_e * np.abs(z - z_tgt)),
         "phase": np.maximum(u_bar * v_z, 0.0) * phase_gate_np(contact, energy, z_tgt, cfg),
-        "waste": -p_waste,
         "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2 + v_y**2) / cfg.sigma_v**2),
         "lat_vel": -(v_y**2),
         "heading": -(psi**2),
@@ -418,6 +429,7 @@ def reward_terms_np(
         "alive": np.ones_like(z),
         "termination": -np.asarray(terminated, np.float64),
     }
+    by_name["waste"] = -p_waste * (by_name["vel_track"] if cfg.waste_by_tracking else 1.0)
     terms = np.stack([by_name[name] for name in TERM_NAMES], axis=1)
     weights = np.array(list(cfg.weights().values()))
     return terms, terms @ weights

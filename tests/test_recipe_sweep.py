@@ -11,7 +11,7 @@ from hopnewton.config import to_jsonable
 from tasks import hop_forward
 
 SWEEP = REPO_ROOT / "docs" / "runs" / "recipe_sweep"
-CANDIDATES = sorted((SWEEP / "s2" / "candidates").glob("r*.py"))
+CANDIDATES = sorted((SWEEP / "s2" / "candidates").glob("r*.py")) + sorted((SWEEP / "s3" / "candidates").glob("r*.py"))
 EARLIER = sorted((SWEEP / "candidates").glob("v*_hop_forward.py"))
 
 
@@ -40,9 +40,12 @@ def _changed(cfg, base) -> dict:
 def test_the_sweep_spec_names_every_candidate():
     from hopnewton.sweep import load_sweep
 
-    sweep = load_sweep(SWEEP / "s2" / "sweep.toml")
-    assert sweep.task == "hop_forward"
-    assert sorted(c.task_file for c in sweep.candidates) == [p.resolve() for p in CANDIDATES]
+    files = set()
+    for name in ("s2", "s3"):
+        sweep = load_sweep(SWEEP / name / "sweep.toml")
+        assert sweep.task == "hop_forward"
+        files |= {c.task_file for c in sweep.candidates}
+    assert sorted(files) == sorted(p.resolve() for p in CANDIDATES)
 
 
 @pytest.mark.parametrize("path", CANDIDATES + EARLIER, ids=lambda p: p.stem)
@@ -55,7 +58,8 @@ def test_candidate_is_a_drop_in_hop_forward(path):
     assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
     assert c.ppo_config() == hop_forward.ppo_config()
     # every candidate changes only the reward shape, the curriculum and the contact randomization
-    allowed = ("curriculum.", "reward.sigma_v", "reward.w_waste", "randomization.contact_dampratio")
+    allowed = ("curriculum.", "reward.sigma_v", "reward.w_waste", "reward.waste_by_tracking")
+    allowed += ("randomization.contact_dampratio",)
     changed = _changed(cfg, hop_forward.ablation_base())
     assert changed and all(k.startswith(allowed) for k in changed), changed
     budget = c.budget()
@@ -64,8 +68,8 @@ def test_candidate_is_a_drop_in_hop_forward(path):
 
 
 @pytest.mark.parametrize("path", CANDIDATES, ids=lambda p: p.stem)
-def test_s2_candidates_train_on_the_fixed_contact(path):
-    """Sweep s2 runs on the 4 ms contact, which adds no energy down to 0.2 (docs/MODEL.md §4): no damping floor."""
+def test_s2_and_s3_candidates_train_on_the_fixed_contact(path):
+    """Sweeps s2 and s3 run on the 4 ms contact, which adds no energy down to 0.2 (docs/MODEL.md §4): no damping floor."""
     c = _load(path)
     assert "randomization.contact_dampratio" not in _changed(c.env_config(), hop_forward.ablation_base())
     assert c.budget().max_iterations == 600

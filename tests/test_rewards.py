@@ -316,5 +316,32 @@ def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
     assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
     saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
     got = with_current_names(EnvConfig(), saved)
-    assert got["num_envs"] == 8 and got["reward"] == {"w_waste": 0.1}
+    # w_eff under its new name; waste_by_tracking, added since, at the value such a run trained with
+    assert got["num_envs"] == 8 and got["reward"] == {"w_waste": 0.1, "waste_by_tracking": False}
     assert got["curriculum"]["enabled"] is False  # added since: what a config without it trained with
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_waste_scaled_by_tracking(seed):
+    """``waste_by_tracking``: the waste term is -P_waste times the tracking term (kernel and reference agree), so an
+    env on its command pays the full waste and one far off it almost none; off, the waste term is -P_waste."""
+    rng = np.random.default_rng(seed)
+    inputs = random_inputs(rng, 64)
+    plain, _, _, _ = run_both(inputs, RewardConfig(sigma_v=0.35))
+    scaled, _, _, _ = run_both(inputs, RewardConfig(sigma_v=0.35, waste_by_tracking=True))
+    p_waste = np.sum(inputs["p_elec_mean_w"] - inputs["p_mech_mean_w"], axis=1)
+    np.testing.assert_allclose(plain[:, COL["waste"]], -p_waste, rtol=RTOL32, atol=ATOL32)
+    track = scaled[:, COL["vel_track"]]
+    np.testing.assert_allclose(scaled[:, COL["waste"]], -p_waste * track, rtol=1e-4, atol=ATOL32)
+    on_command = upright_inputs(2, p_elec_mean_w=np.full((2, 4), 3.0), v_x_cmd=np.array([0.0, 2.0]))
+    terms, _, _, _ = run_both(on_command, RewardConfig(sigma_v=0.35, waste_by_tracking=True))
+    assert terms[0, COL["waste"]] == pytest.approx(-12.0, rel=1e-6)  # at rest, commanded rest: the full 12 W
+    assert -1e-6 < terms[1, COL["waste"]] < 0.0  # 2 m/s short of a 2 m/s command: exp(-32.7) of it
+
+
+def test_a_config_saved_before_waste_by_tracking_trains_as_then():
+    from hopnewton.config import from_jsonable, to_jsonable
+
+    saved = to_jsonable(RewardConfig())
+    del saved["waste_by_tracking"]
+    assert from_jsonable(RewardConfig(), saved).waste_by_tracking is False
