@@ -69,7 +69,7 @@ def test_candidate_is_a_drop_in_hop_forward(path):
 
 @pytest.mark.parametrize("path", CANDIDATES, ids=lambda p: p.stem)
 def test_s2_and_s3_candidates_train_on_the_fixed_contact(path):
-    """Sweeps s2 and s3 run on the 4 ms contact, which adds no energy down to 0.2 (docs/MODEL.md §4): no damping floor."""
+    """Sweeps s2 and s3 run on the 4 ms contact, which adds no energy down to 0.2 (docs/MODEL.md §4): no floor."""
     c = _load(path)
     assert "randomization.contact_dampratio" not in _changed(c.env_config(), hop_forward.ablation_base())
     assert c.budget().max_iterations == 600
