@@ -142,9 +142,10 @@ def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
     args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "1", "--device", "cpu", "--no-final-eval"]
     args += ["--log-root", str(root), "--from-scratch", "env.curriculum.enabled=True"]
     assert main(args) == 0
+    start = __import__("tasks").load("hop_forward")[0].curriculum.start_vx  # the task's first bound (0.5 m/s)
     (run,) = root.glob("hop_forward/*")
     ckpt = torch.load(run / "model_0.pt", map_location="cpu", weights_only=False)
-    assert ckpt["infos"]["curriculum"]["vx_cmd_max"] == pytest.approx(0.25)
+    assert ckpt["infos"]["curriculum"]["vx_cmd_max"] == pytest.approx(start)
     ckpt["infos"]["curriculum"]["vx_cmd_max"] = 1.25
     torch.save(ckpt, tmp_path / "level.pt")
 
@@ -155,6 +156,6 @@ def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
     env_cfg.curriculum.enabled = True
     runner = HopRunner(HopEnv(env_cfg), ppo_cfg, None, "cpu")
     runner.load(str(tmp_path / "level.pt"), load_cfg={"actor": True, "critic": True})
-    assert runner.env.curriculum.vx_cmd_max == pytest.approx(0.25)  # a weights-only start begins at the start
+    assert runner.env.curriculum.vx_cmd_max == pytest.approx(start)  # a weights-only start begins at the start
     runner.load(str(tmp_path / "level.pt"))
     assert runner.env.curriculum.vx_cmd_max == pytest.approx(1.25)
