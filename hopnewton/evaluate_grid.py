@@ -77,6 +77,12 @@ def cell_summary(vx_cmd: float, z_tgt: float, metrics: dict) -> dict:
         "hops": hop_hz is not None and hop_hz >= MIN_HOP_HZ - 1e-12,
     }
     out["ok"] = out["vx_ok"] and out["apex_ok"] and out["no_falls"] and out["hops"]
+    from hopnewton.metrics import power_floor
+
+    # the cell's power floor (docs/optimal_floor.json; None where no periodic hop was found) and the ratio to it
+    out["floor_w"] = power_floor(vx_cmd, z_tgt)
+    p = out["mean_power_w"]
+    out["floor_ratio"] = p / out["floor_w"] if out["floor_w"] and p is not None else None
     return out
 
 
@@ -102,13 +108,15 @@ def grid_table(summary: list[dict], header: str = "") -> str:
         return "yes" if flag else "**no**"
 
     lines = [
-        "| v_x,cmd [m/s] | z_tgt [m] | mean power [W] | v_x mean [m/s] | abs(v_x mean - cmd) [m/s] | apex error [m] "
-        "| hop freq [Hz] | falls | drift per 5 m [m] | v_x ok | apex ok | no falls | hops | all |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| v_x,cmd [m/s] | z_tgt [m] | mean power [W] | floor [W] | x floor | v_x mean [m/s] "
+        "| abs(v_x mean - cmd) [m/s] | apex error [m] | hop freq [Hz] | falls | drift per 5 m [m] "
+        "| v_x ok | apex ok | no falls | hops | all |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in summary:
         lines.append(
-            f"| {c['vx_cmd']:g} | {c['z_tgt']:g} | {_num(c['mean_power_w'], 2)} | {_num(c['vx_mean'], 3)} | "
+            f"| {c['vx_cmd']:g} | {c['z_tgt']:g} | {_num(c['mean_power_w'], 2)} | {_num(c.get('floor_w'), 3)} | "
+            f"{_num(c.get('floor_ratio'), 1)} | {_num(c['vx_mean'], 3)} | "
             f"{_num(c['vx_abs_error'], 3)} | {_num(c['apex_height_error'], 3)} | {_num(c['hop_frequency_hz'], 2)} | "
             f"{c['falls']} | {_num(c['drift_per_5m'], 3)} | "
             + " | ".join(ok(c[k]) for k in ("vx_ok", "apex_ok", "no_falls", "hops", "ok"))

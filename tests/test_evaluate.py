@@ -200,6 +200,11 @@ def test_grid_cells_and_targets():
     assert bad["falls"] == 3 and not (bad["apex_ok"] or bad["no_falls"] or bad["hops"] or bad["ok"])
     table = eg.grid_table([ok, bad])
     assert table.startswith("1 of 2 cells") and table.count("\n| 1 | 0.5 |") == 2
+    # the cell's power floor (docs/optimal_floor.json: 1.360 W at 1 m/s and 0.5 m) and the ratio to it
+    assert ok["floor_w"] == pytest.approx(1.36, abs=5e-4) and ok["floor_ratio"] == pytest.approx(2.0 / ok["floor_w"])
+    assert "| 1 | 0.5 | 2.00 | 1.360 | 1.5 |" in table
+    no_floor = eg.cell_summary(2.0, 0.5, metrics(1.9, 0.04, 2.0, [0]))  # no periodic hop found there
+    assert no_floor["floor_w"] is None and no_floor["floor_ratio"] is None
 
 
 def test_summary_is_mean_with_student_t_interval():
