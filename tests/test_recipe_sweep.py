@@ -13,6 +13,7 @@ from tasks import hop_forward
 SWEEP = REPO_ROOT / "docs" / "runs" / "recipe_sweep"
 CANDIDATES = sorted((SWEEP / "s2" / "candidates").glob("r*.py")) + sorted((SWEEP / "s3" / "candidates").glob("r*.py"))
 EARLIER = sorted((SWEEP / "candidates").glob("v*_hop_forward.py"))
+NEXT = sorted((SWEEP / "s4" / "candidates").glob("r*.py"))
 
 
 def _load(path: Path):
@@ -48,7 +49,7 @@ def test_the_sweep_spec_names_every_candidate():
     assert sorted(files) == sorted(p.resolve() for p in CANDIDATES)
 
 
-@pytest.mark.parametrize("path", CANDIDATES + EARLIER, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", CANDIDATES + EARLIER + NEXT, ids=lambda p: p.stem)
 def test_candidate_is_a_drop_in_hop_forward(path):
     """Each candidate builds a valid config, and swapping it in leaves the ablations and the PPO config alone."""
     c = _load(path)
@@ -73,6 +74,22 @@ def test_s2_and_s3_candidates_train_on_the_fixed_contact(path):
     c = _load(path)
     assert "randomization.contact_dampratio" not in _changed(c.env_config(), hop_forward.ablation_base())
     assert c.budget().max_iterations == 600
+
+
+@pytest.mark.parametrize(
+    ("name", "source"),
+    [("r3_1200", "s2/candidates/r3_curfast.py"), ("r4_1200", "s2/candidates/r4_curfast_w1.py"),
+     ("r6_1200", "s3/candidates/r6_w1_gated.py")],
+)  # fmt: skip
+def test_s4_candidates_are_their_sources_with_a_1200_iteration_budget(name, source):
+    import dataclasses
+
+    from hopnewton.sweep import load_sweep
+
+    assert {c.name for c in load_sweep(SWEEP / "s4" / "sweep.toml").candidates} == {p.stem for p in NEXT}
+    c, src = _load(SWEEP / "s4" / "candidates" / f"{name}.py"), _load(SWEEP / source)
+    assert to_jsonable(c.env_config()) == to_jsonable(src.env_config())
+    assert c.budget() == dataclasses.replace(src.budget(), max_iterations=1200)
 
 
 def test_the_s2_winner_is_the_task_default():
