@@ -102,25 +102,28 @@ def update_repo(out: Path, tasks: tuple[str, ...], repo: Path = REPO_ROOT) -> No
 # ---------------------------------------------------------------------------------------------- figures
 
 
-def fig_wallclock(runs: dict[str, Run], path: Path) -> None:
-    """The target metrics of the training episodes against wall-clock, one line per task."""
+def fig_wallclock(
+    progress: dict[str, list[dict]],
+    path: Path,
+    title: str = "Training episodes (the env's per-episode metrics), all tasks side by side on one device",
+) -> None:
+    """The target metrics of the training episodes against wall-clock, one line per run ({label: progress rows})."""
     from hopnewton.evaluate import _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, len(CURVES), figsize=(4.2 * len(CURVES), 3.4))
-    for task, run in runs.items():
-        rows = run.progress()
+    for label, rows in progress.items():
         if not rows:
             continue
         t = [r["wall_s"] / 60 for r in rows]
         for ax, (key, _) in zip(axes, CURVES, strict=True):
-            ax.plot(t, [float("nan") if r.get(key) is None else r[key] for r in rows], lw=1.2, label=task)
-    for ax, (_, title) in zip(axes, CURVES, strict=True):
-        ax.set_title(title, fontsize=10)
+            ax.plot(t, [float("nan") if r.get(key) is None else r[key] for r in rows], lw=1.2, label=label)
+    for ax, (_, name) in zip(axes, CURVES, strict=True):
+        ax.set_title(name, fontsize=10)
         ax.set_xlabel("training wall-clock [min]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.suptitle("Training episodes (the env's per-episode metrics), all tasks side by side on one device", fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -152,7 +155,7 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
     figs = out / "figures" / "results"
     figs.mkdir(parents=True, exist_ok=True)
     stage_models(out, runs)
-    fig_wallclock(runs, figs / "training_wallclock.png")
+    fig_wallclock({task: run.progress() for task, run in runs.items()}, figs / "training_wallclock.png")
     rep = json.loads((out / "reproduce.json").read_text()) if (out / "reproduce.json").is_file() else {}
     fwd = runs.get("hop_forward")
     hover = fwd.eval("hover") if fwd else None

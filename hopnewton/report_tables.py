@@ -80,13 +80,15 @@ class Run:
         return f"models/{self.task}/{ckpt.name}" if ckpt else f"models/{self.task}/-"
 
     def progress(self) -> list[dict]:
-        path = self.run_dir / "progress.csv" if self.run_dir else None
-        if not path or not path.is_file():
-            return []
-        with path.open() as f:
-            return [
-                {k: float(v) if v not in ("", "None") else None for k, v in row.items()} for row in csv.DictReader(f)
-            ]
+        return read_progress(self.run_dir / "progress.csv") if self.run_dir else []
+
+
+def read_progress(path: Path) -> list[dict]:
+    """A run's progress.csv as one dict per iteration (floats; None where a column is empty); [] if missing."""
+    if not path.is_file():
+        return []
+    with path.open() as f:
+        return [{k: float(v) if v not in ("", "None") else None for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def stopped_early(run: Run) -> bool:

@@ -280,6 +280,25 @@ def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
     }
 
 
+def write_wallclock(sweep: Sweep, out: Path) -> Path | None:
+    """``OUT/training_wallclock.png``: each candidate's training metrics (power, speed and apex errors, falls, the
+    curriculum's bound) against its training wall-clock, from the longest progress.csv of its run folders (a
+    continued run's holds the earlier calls' rows too)."""
+    from hopnewton.report import fig_wallclock
+    from hopnewton.report_tables import read_progress
+
+    progress = {}
+    for c in sweep.candidates:
+        runs = [read_progress(p) for p in sorted((out / c.name).glob(f"{sweep.task}/*/progress.csv"))]
+        if runs:
+            progress[c.name] = max(runs, key=len)
+    if not any(progress.values()):
+        return None
+    path = out / "training_wallclock.png"
+    fig_wallclock(progress, path, f"Sweep {sweep.path.name}: training episodes against wall-clock, side by side")
+    return path
+
+
 def rank(rows: list[dict]) -> list[dict]:
     """Grid cells meeting all targets (more first), then fewer falls over the grid, then less headline power."""
     return sorted(rows, key=lambda r: (-r["grid_cells_met"], r["grid_falls"], r["headline_power_w"] or 1e9))
@@ -355,6 +374,7 @@ def run_sweep(args) -> list[dict]:
             if all(codes.get(f"eval {name} {k}") == 0 for k in ("headline", "grid")):
                 (args.out / name / "evaluated.json").write_text(json.dumps({"checkpoint": _rel(ckpt, args.out / name)}))
     rows = rank([r for c in sweep.candidates if (r := candidate_row(sweep, c, args.out)) is not None])
+    write_wallclock(sweep, args.out)
     (args.out / "ranking.json").write_text(json.dumps(rows, indent=1))
     (args.out / "ranking.md").write_text(ranking_table(rows, f"Sweep {args.spec.name}"))
     if not args.keep_trees and (args.out / "trees").exists():

@@ -81,6 +81,7 @@ def test_a_tiny_sweep_trains_evaluates_ranks_and_resumes(tmp_path, capsys):
     table = (out / "ranking.md").read_text()
     assert "| 1 | r3 | 1 |" in table and row["command"] in table
     assert json.loads((out / "ranking.json").read_text()) == rows
+    assert (out / "training_wallclock.png").stat().st_size > 0
     first = json.loads((out / "r3" / "evaluated.json").read_text())["checkpoint"]
     # the budget of the first call is done: a second call with the same budget trains nothing
     capsys.readouterr()
