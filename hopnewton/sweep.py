@@ -156,12 +156,15 @@ def _inside(path: Path, root: Path) -> Path | None:
 
 
 def _iteration(ckpt: Path) -> int:
-    return int(re.findall(r"model_(\d+)\.pt$", ckpt.name)[0])
+    return int(ckpt.stem.split("_")[1])  # model_<it>.pt, as train_args.final_checkpoint reads it
 
 
 def last_checkpoint(cand_dir: Path, task: str) -> Path | None:
-    found = list(cand_dir.glob(f"{task}/*/model_*.pt"))
-    return max(found, key=_iteration) if found else None
+    """The candidate's latest checkpoint over its run folders (a resumed training writes a new folder per call)."""
+    from hopnewton.train_args import final_checkpoint
+
+    runs = [d for d in cand_dir.glob(f"{task}/*/") if any(d.glob("model_*.pt"))]
+    return max((final_checkpoint(d) for d in runs), key=_iteration, default=None)
 
 
 def training_complete(ckpt: Path | None, target: int | None = None) -> bool:

@@ -18,6 +18,7 @@ from hopnewton import sensitivity as sens
 
 DOCS = REPO_ROOT / "docs"
 MODEL = REPO_ROOT / "models" / "hop_forward"
+(CKPT,) = MODEL.glob("model_*.pt")  # the committed checkpoint (tests/test_models.py: exactly one)
 
 
 def _digest(root: Path) -> str:
@@ -229,17 +230,17 @@ def test_check_num_envs_counts_host_and_device():
 def run_dir(tmp_path_factory) -> Path:
     """The committed hop_forward run (checkpoint + config.json), copied."""
     run = tmp_path_factory.mktemp("run")
-    shutil.copy(MODEL / "model_279.pt", run / "model_279.pt")
+    shutil.copy(CKPT, run / CKPT.name)
     shutil.copy(MODEL / "config.json", run / "config.json")
     return run
 
 
 def _variant(run_dir: Path, tmp_path: Path, edit) -> Path:
     """A copy of the run whose config.json is ``edit(config)`` (a dict, or text to write as is)."""
-    shutil.copy(run_dir / "model_279.pt", tmp_path / "model_279.pt")
+    shutil.copy(run_dir / CKPT.name, tmp_path / CKPT.name)
     config = edit(json.loads((run_dir / "config.json").read_text()))
     (tmp_path / "config.json").write_text(config if isinstance(config, str) else json.dumps(config))
-    return tmp_path / "model_279.pt"
+    return tmp_path / CKPT.name
 
 
 def _set(config: dict, path: str, value) -> dict:
@@ -293,13 +294,13 @@ def test_export_policy_refuses_unfit_runs(case, expected, run_dir, tmp_path, cap
     if case == "garbage-checkpoint":
         checkpoint.write_bytes(b"not a checkpoint")
     _refused(xp.main, [checkpoint], capsys, expected)
-    assert not (tmp_path / "exported_model_279").exists()
+    assert not (tmp_path / f"exported_{CKPT.stem}").exists()
 
 
 def test_export_policy_writes_once_then_needs_overwrite(run_dir, tmp_path, capsys):
     checkpoint = _variant(run_dir, tmp_path, lambda c: c)
     assert xp.main([str(checkpoint)]) == 0
-    out = tmp_path / "exported_model_279"
+    out = tmp_path / f"exported_{CKPT.stem}"
     assert sorted(p.name for p in out.iterdir()) == ["metadata.json", "policy.onnx", "policy.pt"]
     capsys.readouterr()
     _refused(xp.main, [checkpoint], capsys, "is not empty; pass --overwrite")
