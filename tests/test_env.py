@@ -122,16 +122,17 @@ def test_mass_scale_reaches_the_solver():
     assert z[0] < 0.5 - 0.02  # 0.2 x 0.089 kg extra: ~1.8 m/s^2 down for 0.2 s
 
 
-def _drop(dampratios, v0: float = -1.0, z0: float = 0.35, steps: int = 150):
-    """Unpowered vertical drops, one env per contact damping ratio: (highest body COM, highest foot point after the
-    first touchdown) [m]."""
+def _drop(dampratios, v0=-1.0, z0: float = 0.35, steps: int = 150):
+    """Unpowered vertical drops, one env per contact damping ratio (``v0``: one start speed, or one per env): (highest
+    body COM, highest foot point after the first touchdown) [m]."""
     n = len(dampratios)
     cfg = EnvConfig(num_envs=n, seed=0)
     cfg.randomization.enabled = False
     env = HopEnv(cfg)
     env.set_physical_parameters(np.ones(n), np.asarray(dampratios, np.float32))
     q = np.tile(np.array([0, 0, z0, 0, 0, 0, 1, 0], np.float32), (n, 1))
-    qd = np.tile(np.array([0, 0, v0, 0, 0, 0, 0], np.float32), (n, 1))
+    qd = np.zeros((n, 7), np.float32)
+    qd[:, 2] = v0
     env.sim.reset(wp.array(np.ones(n, bool), dtype=wp.bool), wp.array(q, dtype=float), wp.array(qd, dtype=float))
     env.sim.rotor_thrust_n.zero_()
     touched = np.zeros(n, bool)
@@ -162,13 +163,15 @@ def test_drop_gains_no_energy_at_the_evaluated_restitutions():
     assert (body <= 0.35 + 1.0 / (2 * 9.81) + 1e-3).all()
 
 
-@pytest.mark.parametrize("v0", [-1.0, -2.0, -3.0])
-def test_drop_gains_no_energy_over_the_training_randomization(v0):
-    """No passive drop gains energy at any contact damping ratio of the training randomization (its floor, points
-    inside, its top) nor down to 0.2 (docs/MODEL.md §4: the asset's former 2 ms contact rose to 0.63 m from 0.401 m of
-    specific energy at 0.3, and 2.3 m at 0.2)."""
+def test_drop_gains_no_energy_over_the_training_randomization():
+    """No passive drop at -1, -2 or -3 m/s gains energy at any contact damping ratio of the training randomization
+    (its floor, points inside, its top) nor down to 0.2 (docs/MODEL.md §4: the asset's former 2 ms contact rose to
+    0.63 m from 0.401 m of specific energy at 0.3, and 2.3 m at 0.2). One env per (speed, ratio)."""
     lo, hi = EnvConfig().randomization.contact_dampratio
     ratios = [0.2, 0.25, lo, 0.33, 0.36, 0.5, hi]
-    body, _ = _drop(ratios, v0=v0, steps=200)
+    cases = [(v0, r) for v0 in (-1.0, -2.0, -3.0) for r in ratios]
+    v0 = np.array([v for v, _ in cases])
+    body, _ = _drop([r for _, r in cases], v0=v0, steps=200)
     start_energy = 0.35 + v0**2 / (2 * 9.81)
-    assert (body <= start_energy + 1e-3).all(), dict(zip(ratios, body.round(3), strict=True))
+    gained = {c: round(float(b), 3) for c, b, e in zip(cases, body, start_energy, strict=True) if b > e + 1e-3}
+    assert not gained, f"(v0, damping ratio): highest body COM above the start energy: {gained}"
