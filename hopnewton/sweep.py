@@ -66,6 +66,10 @@ def load_sweep(path: Path) -> Sweep:
         spec = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise SweepError(f"sweep spec {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(
+            f"cannot read sweep spec {path}: {exc.strerror if isinstance(exc, OSError) else exc}"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep spec {path} is not valid TOML: {exc}") from None
     unknown = set(spec) - {"task", "candidate"}
@@ -342,7 +346,10 @@ def run_sweep(args) -> list[dict]:
     missing = set(args.only or []) - {c.name for c in sweep.candidates}
     if missing:
         raise SweepError(f"--only names no candidate of {args.spec}: {', '.join(sorted(missing))}")
-    args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SweepError(f"--out {args.out}: cannot make the folder ({exc.strerror})") from None
     from hopnewton.train import git_commit
 
     commit = git_commit()  # the project's, not the tree copy's (which has no .git)

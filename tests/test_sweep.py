@@ -38,19 +38,28 @@ def test_a_bad_spec_is_one_clear_error(tmp_path, text, message):
     assert message in str(exc.value) and "\n" not in str(exc.value)
 
 
-def test_a_missing_spec_and_a_bad_override_fail_on_the_command_line(tmp_path):
-    """One line on stderr, exit 2, nothing trained: the override is checked in the candidate's tree first."""
+def test_bad_input_on_the_command_line_is_one_line(tmp_path):
+    """One line on stderr, exit 2, nothing trained: a missing or unreadable spec, an --out that is a file, and an
+    override that does not apply (checked in the candidate's tree before anything trains)."""
     spec = _spec(tmp_path, '[[candidate]]\nname = "a"\noverrides = ["env.reward.w_wastee=1"]\n')
-    for argv in ([str(tmp_path / "none.toml")], [str(spec)]):
+    good = REPO_ROOT / "docs" / "runs" / "recipe_sweep" / "s2" / "sweep.toml"
+    (tmp_path / "a_file").write_text("")
+    for argv, message in (
+        ([str(tmp_path / "none.toml")], "does not exist"),
+        ([str(tmp_path)], "cannot read sweep spec"),  # a folder
+        ([str(good), "--out", str(tmp_path / "a_file"), "--no-train"], "cannot make the folder"),
+        ([str(spec)], "w_wastee"),
+    ):
         r = subprocess.run(
-            [sys.executable, "scripts/sweep.py", *argv, "--out", str(tmp_path / "out"), "--device", "cpu"],
+            [sys.executable, "scripts/sweep.py", *argv, "--device", "cpu"]
+            + ([] if "--out" in argv else ["--out", str(tmp_path / "out")]),
             cwd=REPO_ROOT,
             capture_output=True,
             text=True,
         )
         assert r.returncode == 2, r.stderr
         assert r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    assert "w_wastee" in r.stderr
+        assert message in r.stderr, r.stderr
     assert not list((tmp_path / "out").glob("a/*"))
 
 
