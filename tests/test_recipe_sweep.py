@@ -114,3 +114,19 @@ def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):
     with pytest.raises(SystemExit):
         aot.parse_args(["--arch", "3"])
     assert aot.parse_args([]).arch == 90
+
+
+def test_s5_overrides_apply_to_the_default():
+    """Sweep s5's candidates are override sets on today's tasks/hop_forward.py; each builds a config that differs from
+    the task's only in the PPO update counts it names."""
+    from hopnewton.sweep import load_sweep
+    from hopnewton.train import build_configs, parse_args
+
+    sweep = load_sweep(SWEEP / "s5" / "sweep.toml")
+    assert sweep.task == "hop_forward" and all(c.task_file is None for c in sweep.candidates)
+    base_env, base_ppo = build_configs(parse_args(["--task", "hop_forward", "--device", "cpu"]))
+    for c in sweep.candidates:
+        env, ppo = build_configs(parse_args(["--task", "hop_forward", "--device", "cpu", *c.overrides]))
+        assert to_jsonable(env) == to_jsonable(base_env)
+        changed = {k for k, v in _flat(ppo).items() if v != _flat(base_ppo)[k]}
+        assert changed == {k.split("=")[0].removeprefix("ppo.") for k in c.overrides}, c.name
