@@ -354,7 +354,7 @@ def run_sweep(args) -> list[dict]:
 
     commit = git_commit()  # the project's, not the tree copy's (which has no .git)
     trees = {}
-    for c in cands:
+    for c in cands if args.train or args.evaluate else ():  # re-ranking what is there needs no tree
         trees[c.name] = prepare_tree(sweep, c, args.out)
         check_candidate_config(sweep, c, trees[c.name])
     if args.train:

@@ -143,7 +143,8 @@ def run_record(
 def cpu_threads(environ=os.environ, cpu_count=os.cpu_count, loadavg=os.getloadavg) -> int | None:
     """torch's thread count for a CPU training: None (torch's own choice) when OMP_NUM_THREADS is set, else the cores
     that the last minute's load leaves free, at least one. Two trainings started side by side then take one core
-    each instead of both taking every core (measured on 2 cores: 114 env-steps/s each that way, 3,300 alone)."""
+    each instead of both taking every core (issue 28 measured the README's command started beside other work, with
+    torch's own thread count, at 114 env-steps/s on 2 cores, against 3,300 alone)."""
     if environ.get("OMP_NUM_THREADS"):
         return None
     cores = cpu_count() or 1
