@@ -13,15 +13,15 @@ def ablation_base() -> EnvConfig:
 
 
 def env_config() -> EnvConfig:
-    """The recipe (docs/TRAINING.md; recipe sweep s2, docs/runs/recipe_sweep/s2/): the command curriculum from 0.5 m/s
-    in steps of 0.5 m/s, promoted only while the top band tracks and hops, a velocity kernel of width 0.35 m/s and a
-    waste weight of 0.5 per W."""
+    """The recipe (docs/TRAINING.md; recipe sweeps s2 and s4, docs/runs/recipe_sweep/): the command curriculum from
+    0.5 m/s in steps of 0.5 m/s, promoted only while the top band tracks and hops, a velocity kernel of width 0.35 m/s
+    and a waste weight of 1.0 per W (s2's r4_curfast_w1, 14 of 15 grid cells at 1,185 iterations)."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
     cfg.curriculum.start_vx = 0.5
     cfg.curriculum.step_vx = 0.5
     cfg.reward.sigma_v = 0.35
-    cfg.reward.w_waste = 0.5
+    cfg.reward.w_waste = 1.0
     return cfg
 
 
@@ -30,8 +30,8 @@ def ppo_config() -> dict:
 
 
 def budget():
-    # on a GPU: 600 iterations of 4096 envs x 24 steps = 59M env-steps, from scratch
+    # on a GPU: 1,200 iterations of 4096 envs x 24 steps = 118M env-steps, from scratch
     # on a CPU: 800 iterations (about 5.5 min on 2 cores) from the committed hop_in_place policy (docs/TRAINING.md)
     return dataclasses.replace(
-        default_budget(), max_iterations=600, cpu_init_from="hop_in_place", cpu_max_iterations=800
+        default_budget(), max_iterations=1200, cpu_init_from="hop_in_place", cpu_max_iterations=800
     )

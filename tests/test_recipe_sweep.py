@@ -92,11 +92,12 @@ def test_s4_candidates_are_their_sources_with_a_1200_iteration_budget(name, sour
     assert c.budget() == dataclasses.replace(src.budget(), max_iterations=1200)
 
 
-def test_the_s2_winner_is_the_task_default():
-    """r3_curfast ranked first (docs/runs/recipe_sweep/s2/gpu/ranking.md) and is tasks/hop_forward.py's recipe."""
-    winner = _load(SWEEP / "s2" / "candidates" / "r3_curfast.py")
-    assert to_jsonable(winner.env_config()) == to_jsonable(hop_forward.env_config())
-    assert winner.budget() == hop_forward.budget()
+def test_the_default_is_r4_with_a_1200_iteration_budget():
+    """r4_curfast_w1 met 14 of 15 grid cells at 1,185 iterations (docs/runs/recipe_sweep/s2/README.md), the most of
+    any candidate: tasks/hop_forward.py is s4's r4_1200, that recipe trained from scratch for 1,200 iterations."""
+    chosen = _load(SWEEP / "s4" / "candidates" / "r4_1200.py")
+    assert to_jsonable(chosen.env_config()) == to_jsonable(hop_forward.env_config())
+    assert chosen.budget() == hop_forward.budget()
 
 
 def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):
