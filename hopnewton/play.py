@@ -59,7 +59,7 @@ class PlayArgs:
 def parse_args(argv: list[str] | None = None) -> PlayArgs:
     p = ArgumentParser(
         description="Play a hopping policy in Newton's viewer and steer it, or record a video of it.",
-        epilog=f"Keys: {KEYS}. Examples: --checkpoint models/hop_forward/model_599.pt | ... --record out/hop.mp4",
+        epilog=f"Keys: {KEYS}. Examples: --checkpoint models/hop_forward/model_1199.pt | ... --record out/hop.mp4",
     )
     p.add_argument("--checkpoint", required=True, help="model_*.pt, exported policy.pt / .onnx, or a run directory")
     p.add_argument("--task", default=None, help="task for the env config (default: the checkpoint's)")

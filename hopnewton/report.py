@@ -239,7 +239,8 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
             f"`{_eval_cmd(fwd, 'step')}`: v_x,cmd 0.5 m/s until 3 s, then 1.5 m/s. Settle time:",
             "the first time after the step from which the 0.5 s moving average of v_x stays within 0.1 m/s of 1.5.",
             "",
-            f"Settle time: {_ci(step, 'settle_time_s') if step else '-'} s.",
+            f"Settle time: {_ci(step, 'settle_time_s') if step else '-'} s"
+            + (f" ({sum(step['settled'])} of {len(step['settled'])} envs settle within the rollout)." if step else "."),
             "",
             "![step](figures/results/step.png)",
             "",
@@ -259,7 +260,9 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
     lines += [
         "## Ablations (the paper's Sec. IV-D/E), headline command",
         "",
-        "Each ablation is trained like ours, with its task's defaults: the same recipe minus the ablated term. The",
+        "Each ablation is trained with its task's defaults: the paper's command box and reward with the ablated term",
+        "changed (`tasks/hop_forward.py::ablation_base`), without the recipe's own changes (`env_config` there: the",
+        "command curriculum, the kernel width, the waste weight) and for its own budget (the Training table). The",
         "hover baseline is `python scripts/evaluate.py --policy hover` (a PID flight controller, no leg). Reduction",
         "by ours = (P_row - P_ours) / P_row.",
         "",

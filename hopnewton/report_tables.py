@@ -12,7 +12,15 @@ from hopnewton.train import MIN_HOP_HZ
 PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
 
 
-TARGETS = {"vx_tol": 0.1, "apex_tol": 0.05, "settle_s": 2.0, "drift_per_5m": 0.1, "train_s": 300}
+TARGETS = {
+    "power_w": 2.0,
+    "vx_tol": 0.1,
+    "apex_tol": 0.05,
+    "settle_s": 2.0,
+    "drift_per_5m": 0.1,
+    "train_s": 600,
+}
+"""The recipe issue's targets (below the paper's 3.32 W, aiming at 1.5 W; each training within 10 min, aiming at 5)."""
 
 
 PAPER_HEADLINE_VX = 1.5
@@ -245,7 +253,11 @@ def targets(runs: dict[str, Run]) -> list[str]:
         rows.append(f"| {what} | {value} | {_ok(ok)} |")
 
     p, vx, apex = _mean(m, "mean_power_w"), _mean(m, "vx_mean"), _mean(m, "apex_height_error")
-    add("headline power <= 3.32 W (aim 1.66 W)", _fmt(p, 2, " W"), None if p is None else p <= PAPER["power_w"])
+    add(
+        f"headline power <= {TARGETS['power_w']:g} W (the paper {PAPER['power_w']:g} W; aim 1.5 W)",
+        _fmt(p, 2, " W"),
+        None if p is None else p <= TARGETS["power_w"],
+    )
     vx_cmd = PAPER_HEADLINE_VX
     add(
         f"headline v_x within {TARGETS['vx_tol']} m/s of {vx_cmd}",
@@ -267,7 +279,9 @@ def targets(runs: dict[str, Run]) -> list[str]:
     step = (fwd.eval("step") or {}).get("step") if fwd else None
     settle = _mean(step, "settle_time_s") if step else None
     add(
-        "command step 0.5 -> 1.5 m/s settles within 2 s", _fmt(settle, 2, " s"), None if settle is None else settle <= 2
+        f"command step 0.5 -> 1.5 m/s settles within {TARGETS['settle_s']:g} s",
+        f"{_fmt(settle, 2, ' s')} ({sum(step['settled'])} of {len(step['settled'])} envs settle)" if step else "-",
+        None if not step else settle is not None and settle <= TARGETS["settle_s"],
     )
     drift = _mean(m, "drift_per_5m")
     add(
@@ -288,5 +302,9 @@ def targets(runs: dict[str, Run]) -> list[str]:
         if run.record:
             s = run.record["wall_clock_s"]
             full = not stopped_early(run)
-            add(f"{task} trained its budget within 5 min", f"{s:.0f} s", full and s <= TARGETS["train_s"])
+            add(
+                f"{task} trained its budget within {TARGETS['train_s'] / 60:g} min (aim 5)",
+                f"{s:.0f} s",
+                full and s <= TARGETS["train_s"],
+            )
     return ["| target | measured | status |", "|---|---|---|", *rows]
