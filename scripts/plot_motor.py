@@ -1,4 +1,4 @@
-"""Plot one rotor's power and efficiency against rotor speed (hopnewton.motor, Table I parameters).
+"""Plot one rotor's power and efficiency against rotor speed (hopnewton.physics.motor, Table I parameters).
 
 python scripts/plot_motor.py            # writes docs/motor_efficiency.png
 """
@@ -15,9 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hopnewton import REPO_ROOT  # noqa: E402
-from hopnewton.cli import ArgumentParser  # noqa: E402
-from hopnewton.motor import MotorConfig, efficiency_peak, motor_power, motor_power_from_omega  # noqa: E402
-from hopnewton.outputs import OutputError, check_output_file, fresh_dir  # noqa: E402
+from hopnewton.physics.motor import MotorConfig, efficiency_peak, motor_power, motor_power_from_omega  # noqa: E402
+from hopnewton.util.cli import ArgumentParser  # noqa: E402
+from hopnewton.util.outputs import OutputError, check_output_file, fresh_dir  # noqa: E402
 
 
 def main() -> None:

@@ -3,8 +3,8 @@
 import sys
 from pathlib import Path
 
-from hopnewton.cli import ArgumentParser
-from hopnewton.curves import plot_runs
+from hopnewton.eval.curves import plot_runs
+from hopnewton.util.cli import ArgumentParser
 
 
 def main() -> int:

@@ -2,7 +2,7 @@
 
 import sys
 
-from hopnewton.sweep import main
+from hopnewton.tools.sweep import main
 
 if __name__ == "__main__":
     sys.exit(main())

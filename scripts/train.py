@@ -2,7 +2,7 @@
 
 import sys
 
-from hopnewton.train import main
+from hopnewton.rl.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

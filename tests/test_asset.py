@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hopnewton import DEFAULT_ASSET
-from hopnewton.model import AssetError, read_asset
+from hopnewton.physics.asset import AssetError, read_asset
 
 AUTHOR = Path(__file__).resolve().parent.parent / "usd" / "author_hopper.py"
 
@@ -72,7 +72,7 @@ def test_newtons_gravity_is_the_one_hopnewton_uses():
     """Rewards, controllers and analytic references take gravity from hopnewton.G; the simulated one comes from
     the asset's physics scene. They must be the same number."""
     from hopnewton import G
-    from hopnewton.model import build_model
+    from hopnewton.physics.asset import build_model
 
     gravity = build_model(read_asset(DEFAULT_ASSET), 2, "cpu").gravity.numpy().reshape(-1, 3)  # one row per world
     np.testing.assert_allclose(gravity, np.tile([0.0, 0.0, -G], (len(gravity), 1)), rtol=1e-6, atol=1e-6)

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from hopnewton.benchmark import MEASUREMENTS, main
+from hopnewton.tools.benchmark import MEASUREMENTS, main
 
 QUICK = ["--device", "cpu", "--num-envs", "4", "--steps", "2", "--repeats", "1", "--warmup", "0"]
 QUICK += ["--train-iterations", "1", "--mujoco-c-batch", "4"]

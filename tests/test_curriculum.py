@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from hopnewton.curriculum import CommandCurriculum, CurriculumTracker
-from hopnewton.env import EnvConfig, HopEnv
+from hopnewton.env.curriculum import CommandCurriculum, CurriculumTracker
+from hopnewton.env.env import EnvConfig, HopEnv
 
 N = 256
 DT = 0.01
@@ -77,7 +77,7 @@ def test_holds_a_policy_that_flies_with_its_foot_down_now_and_then():
 
 
 def test_a_run_saved_before_the_hop_test_continues_without_it():
-    from hopnewton.config import from_jsonable
+    from hopnewton.rl.run_config import from_jsonable
 
     saved = {"enabled": True, "start_vx": 0.25}  # a config.json of a run made before min_hop_hz existed
     assert from_jsonable(CommandCurriculum(), saved).min_hop_hz == 0.0
@@ -136,7 +136,7 @@ def test_env_samples_commands_under_the_bound_and_sees_its_changes():
 
 
 def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
-    from hopnewton.train import main
+    from hopnewton.rl.train import main
 
     root = tmp_path / "logs"
     args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "1", "--device", "cpu", "--no-final-eval"]
@@ -149,7 +149,7 @@ def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
     ckpt["infos"]["curriculum"]["vx_cmd_max"] = 1.25
     torch.save(ckpt, tmp_path / "level.pt")
 
-    from hopnewton.runner import HopRunner
+    from hopnewton.rl.runner import HopRunner
 
     env_cfg, ppo_cfg = __import__("tasks").load("hop_forward")
     env_cfg.num_envs = 8

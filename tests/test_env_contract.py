@@ -11,8 +11,8 @@ import pytest
 import torch
 
 import tasks
-from hopnewton.env import EnvConfig, HopEnv
-from hopnewton.policy import actions_to_throttle
+from hopnewton.env.env import EnvConfig, HopEnv
+from hopnewton.rl.export import actions_to_throttle
 
 N = 6
 STEPS = 60
@@ -98,7 +98,7 @@ def test_checkpoint_round_trip_gives_the_identical_next_update(tmp_path):
     import contextlib
     import io
 
-    from hopnewton.runner import HopRunner
+    from hopnewton.rl.runner import HopRunner
 
     env_cfg, ppo = tasks.load("hop_forward")
     env_cfg.num_envs = 8
@@ -150,9 +150,9 @@ def test_onnx_and_torchscript_exports_agree():
 def test_training_logs_the_apex_evaluation_measures():
     """The env's episode apex error (Metrics/apex_error) uses evaluation's apex: the highest point of each flight
     between liftoff and touchdown. Over a rollout without resets, the env's running sum equals the one computed
-    from the recorded trajectory by hopnewton.metrics.find_apexes."""
+    from the recorded trajectory by hopnewton.eval.metrics.find_apexes."""
     from hopnewton import REPO_ROOT
-    from hopnewton import evaluate as ev
+    from hopnewton.eval import evaluate as ev
 
     args = ev.parse_args(["--checkpoint", str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt"), "--vx", "0"])
     source = ev.resolve_policy(args.checkpoint)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopnewton import evaluate as ev
-from hopnewton import evaluate_grid as eg
-from hopnewton.motor import MotorConfig, motor_power, motor_power_from_omega
+from hopnewton.eval import evaluate as ev
+from hopnewton.eval import grid as eg
+from hopnewton.physics.motor import MotorConfig, motor_power, motor_power_from_omega
 
 G = 9.81
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -421,9 +421,9 @@ def checkpoint(tmp_path_factory):
     from rsl_rl.runners import OnPolicyRunner
 
     import tasks
-    from hopnewton.config import to_jsonable
-    from hopnewton.env import HopEnv
-    from hopnewton.train import export_policy
+    from hopnewton.env.env import HopEnv
+    from hopnewton.rl.run_config import to_jsonable
+    from hopnewton.rl.train import export_policy
 
     run = tmp_path_factory.mktemp("run")
     env_cfg, ppo = tasks.load("hop_forward")
@@ -535,7 +535,7 @@ def test_bad_grid_and_step_input_is_one_line_and_exit_2(tmp_path, capsys):
 def test_env_config_comes_from_the_run_with_this_checkouts_asset():
     import tasks
     from hopnewton import DEFAULT_ASSET
-    from hopnewton.config import to_jsonable
+    from hopnewton.rl.run_config import to_jsonable
 
     cfg, _ = tasks.load("hop_forward")
     run_env = to_jsonable(cfg)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hopnewton import export_usd as ex
-from hopnewton.model import read_asset
+from hopnewton.eval.usd import writer as ex
+from hopnewton.physics.asset import read_asset
 
 FPS = 60.0
 SPACING = 0.5
@@ -131,7 +131,7 @@ def _instances(stage) -> dict[tuple[str, int], object]:
 def test_newton_stage_has_the_time_samples_at_the_fps(exported_newton):
     from pxr import Usd, UsdGeom
 
-    from hopnewton.model import BODY_PATH, FOOT_PATH
+    from hopnewton.physics.asset import BODY_PATH, FOOT_PATH
 
     path, frames, traj = exported_newton
     stage = Usd.Stage.Open(str(path))
@@ -172,7 +172,7 @@ def test_newton_stage_has_the_time_samples_at_the_fps(exported_newton):
 def test_newton_stage_shows_the_recorded_body_q(exported_newton):
     from pxr import Gf, Usd, UsdGeom
 
-    from hopnewton.model import BODY_PATH, FOOT_PATH
+    from hopnewton.physics.asset import BODY_PATH, FOOT_PATH
 
     path, frames, traj = exported_newton
     stage = Usd.Stage.Open(str(path))

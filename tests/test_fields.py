@@ -1,11 +1,11 @@
-"""hopnewton.fields.check_numbers: the one numeric-field check of the config dataclasses."""
+"""hopnewton.util.fields.check_numbers: the one numeric-field check of the config dataclasses."""
 
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from hopnewton.fields import check_numbers
+from hopnewton.util.fields import check_numbers
 
 
 @dataclass

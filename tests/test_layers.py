@@ -9,18 +9,25 @@ import pytest
 from hopnewton import REPO_ROOT
 
 LAYERS = {
-    0: ("__init__", "cli", "outputs", "limits", "graph", "fields"),  # plumbing: no physics
-    1: ("model", "motor", "analytic", "sim"),  # the hopper and its physics
-    2: ("observations", "rewards", "curriculum", "env_config", "env_kernels", "env"),  # the MDP and its VecEnv
+    0: ("__init__", "util"),  # plumbing: no physics
+    1: ("physics",),  # the hopper and its physics
+    2: ("env",),  # the MDP and its VecEnv
     3: ("tasks",),  # the task registry (tasks/, outside the package)
-    4: ("config", "policy", "runner", "controllers"),  # the rsl-rl side and the baselines
+    4: ("rl", "rl.run_config", "rl.export", "rl.runner", "eval.baselines"),  # the rsl-rl side and the baselines
     5: (  # the tools behind scripts/
-        "train", "train_args", "export_policy", "evaluate", "eval_args", "rollout", "policies", "metrics",
-        "figures", "compare", "evaluate_grid", "curves", "render", "play", "export_usd", "export_usd_newton", "report",
-        "report_tables", "reproduce", "resume", "benchmark", "sensitivity", "optimal", "fuzz", "sweep",
+        "rl.train", "rl.train_args", "rl.resume", "apps", "eval", "tools",
     ),
 }  # fmt: skip
 LAYER_OF = {name: layer for layer, names in LAYERS.items() for name in names}
+
+
+def _layer_of(name: str) -> int | None:
+    """The layer of a module named relative to hopnewton (``eval.grid``): its own entry, else its package's."""
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        if ".".join(parts[:i]) in LAYER_OF:
+            return LAYER_OF[".".join(parts[:i])]
+    return None
 
 
 def _imports(path: Path) -> set[str]:
@@ -36,37 +43,46 @@ def _imports(path: Path) -> set[str]:
             parts = name.split(".")
             if parts[0] == "tasks":
                 found.add("tasks")
-            elif parts[0] == "hopnewton" and len(parts) > 1 and parts[1] in LAYER_OF:
-                found.add(parts[1])
+            elif parts[0] == "hopnewton" and len(parts) > 1 and _layer_of(".".join(parts[1:])) is not None:
+                found.add(_module(parts[1:]))
     return found
 
 
+def _module(parts: list[str]) -> str:
+    """The longest prefix of ``parts`` that is a module or package of hopnewton (``eval.grid.GRID_SPEEDS`` ->
+    ``eval.grid``)."""
+    for i in range(len(parts), 0, -1):
+        path = PACKAGE.joinpath(*parts[:i])
+        if path.with_suffix(".py").is_file() or (path / "__init__.py").is_file():
+            return ".".join(parts[:i])
+    return parts[0]
+
+
 PACKAGE = REPO_ROOT / "hopnewton"
-# a subpackage (hopnewton/sensitivity/) is one entry of LAYERS: its modules take its layer
-FILES = {str(p.relative_to(PACKAGE).with_suffix("")): p for p in sorted(PACKAGE.rglob("*.py"))}
+# a subpackage (hopnewton/tools/sensitivity/) is one entry of LAYERS: its modules take its layer
+FILES = {".".join(p.relative_to(PACKAGE).with_suffix("").parts): p for p in sorted(PACKAGE.rglob("*.py"))}
 MODULES = sorted(FILES)
 
 
 def _layer(module: str) -> int:
-    top = module.split("/")[0]
-    return LAYER_OF[top if top in LAYER_OF else module]
+    return _layer_of(module.removesuffix(".__init__"))
 
 
 def test_every_module_has_a_layer():
-    missing = [m for m in MODULES if m.split("/")[0] not in LAYER_OF]
+    missing = [m for m in MODULES if _layer(m) is None]
     assert not missing, f"give these a layer in LAYERS: {missing}"
 
 
 @pytest.mark.parametrize("module", MODULES)
 def test_no_module_imports_one_above_it(module):
-    upward = {dep: LAYER_OF[dep] for dep in _imports(FILES[module])}
+    upward = {dep: _layer_of(dep) for dep in _imports(FILES[module])}
     upward = {dep: layer for dep, layer in upward.items() if layer > _layer(module)}
     assert not upward, f"{module} (layer {_layer(module)}) imports {upward}"
 
 
 def test_tasks_import_only_the_mdp_and_below():
     for path in (REPO_ROOT / "tasks").glob("*.py"):
-        upward = {dep for dep in _imports(path) - {"tasks"} if LAYER_OF[dep] > LAYER_OF["tasks"]}
+        upward = {dep for dep in _imports(path) - {"tasks"} if _layer_of(dep) > LAYER_OF["tasks"]}
         assert not upward, f"tasks/{path.name} imports {upward}"
 
 
@@ -89,7 +105,7 @@ def test_console_entry_points_are_the_scripts():
     for name, target in scripts.items():
         module, func = target.split(":")
         assert callable(getattr(importlib.import_module(module), func)), name
-        script = REPO_ROOT / "scripts" / f"{module.split('.')[-1]}.py"
+        script = REPO_ROOT / "scripts" / f"{name.removeprefix('hopnewton-').replace('-', '_')}.py"
         assert f"from {module} import main" in script.read_text(), name
 
 

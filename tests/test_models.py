@@ -7,8 +7,8 @@ import pytest
 
 import tasks
 from hopnewton import REPO_ROOT
-from hopnewton.config import to_jsonable, with_current_names
-from hopnewton.train import build_configs, parse_args
+from hopnewton.rl.run_config import to_jsonable, with_current_names
+from hopnewton.rl.train import build_configs, parse_args
 
 MODELS = REPO_ROOT / "models"
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hopnewton import motor
-from hopnewton.motor import MotorConfig
+from hopnewton.physics import motor
+from hopnewton.physics.motor import MotorConfig
 
 DEVICE = "cpu"
 DT = 1e-3  # physics substep [s] (1 kHz)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hopnewton import observations
-from hopnewton.observations import OBS_DIM, OBS_LAYOUT
+from hopnewton.env import observations
+from hopnewton.env.observations import OBS_DIM, OBS_LAYOUT
 
 DEVICE = "cpu"
 # float32 kernel vs float64 reference on identical inputs: a quaternion rotation is ~30 float32 operations on

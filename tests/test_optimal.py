@@ -1,4 +1,4 @@
-"""The power-floor optimizer (hopnewton/optimal/): its motor step against the env's float64 reference, its tape
+"""The power-floor optimizer (hopnewton/tools/optimal/): its motor step against the env's float64 reference, its tape
 gradient against finite differences through a touchdown, the MuJoCo replay of a toy optimization, and its CLI's
 one-line errors."""
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hopnewton.motor import MotorConfig, motor_params, motor_substep_np
-from hopnewton.optimal.kernels import motor_step_kernel
+from hopnewton.physics.motor import MotorConfig, motor_params, motor_substep_np
+from hopnewton.tools.optimal.kernels import motor_step_kernel
 
 
 def test_motor_step_is_the_env_motor_model():
@@ -45,10 +45,10 @@ def test_motor_step_is_the_env_motor_model():
 
 
 def _check_gradient(case: int, rel: float, step: float) -> dict:
-    """One of hopnewton.optimal.checks.GRADIENT_CASES (the table of docs/OPTIMAL.md): tape against central FD."""
-    from hopnewton.optimal.checks import GRADIENT_CASES
-    from hopnewton.optimal.problem import gradient_check
-    from hopnewton.optimal.tape import HopTape
+    """One of hopnewton.tools.optimal.checks.GRADIENT_CASES (the table of docs/OPTIMAL.md): tape against central FD."""
+    from hopnewton.tools.optimal.checks import GRADIENT_CASES
+    from hopnewton.tools.optimal.problem import gradient_check
+    from hopnewton.tools.optimal.tape import HopTape
 
     _, n, z, vx, (front, back), state, indices, mu = GRADIENT_CASES[case]
     tape = HopTape(n, z, vx)
@@ -83,7 +83,7 @@ def test_tape_gradient_matches_finite_differences_through_a_hop():
 
 def test_a_toy_optimized_hop_replays_in_mujoco():
     """A low in-place hop, a few L-BFGS-B steps: the MuJoCo replay's power and periodicity agree with the tape's."""
-    from hopnewton.optimal.problem import (
+    from hopnewton.tools.optimal.problem import (
         RESIDUAL_SCALES,
         SolveConfig,
         control_steps,
@@ -91,8 +91,8 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         passive_period_s,
         solve,
     )
-    from hopnewton.optimal.replay import replay
-    from hopnewton.optimal.tape import HopTape
+    from hopnewton.tools.optimal.replay import replay
+    from hopnewton.tools.optimal.tape import HopTape
 
     z = 0.25
     n = control_steps(passive_period_s(z))
@@ -139,7 +139,7 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):
-    from hopnewton.optimal.optimal_hop import main
+    from hopnewton.tools.optimal.optimal_hop import main
 
     try:
         rc = main(argv)
@@ -154,7 +154,7 @@ def test_floor_table_lookup(tmp_path):
     """evaluate.py's ratio: the floor of a command in the table, None off the table or for an infeasible cell."""
     import json
 
-    from hopnewton.metrics import power_floor
+    from hopnewton.eval.metrics import power_floor
 
     table = {"cells": [{"vx_cmd_m_s": 1.5, "z_m": 0.5, "floor_w": 0.8, "feasible": True}]}
     table["cells"].append({"vx_cmd_m_s": 2.0, "z_m": 0.5, "floor_w": 0.9, "feasible": False})
@@ -177,7 +177,7 @@ def _hop(vx, z, feasible, power, command=None):
 
 def test_nearest_periodic_hop_to_continue_from():
     """Periodic only; the same height before a nearer one; a slower speed before a faster; then the closest."""
-    from hopnewton.optimal.floor_table import nearest_periodic
+    from hopnewton.tools.optimal.floor_table import nearest_periodic
 
     hops = [_hop(0.5, 0.5, True, 1.0), _hop(1.0, 0.5, False, 1.1), _hop(1.5, 0.5, True, 1.4)]
     hops += [_hop(1.0, 0.35, True, 0.8), _hop(0.0, 0.65, True, 2.2)]
@@ -189,7 +189,7 @@ def test_nearest_periodic_hop_to_continue_from():
 
 
 def test_continuation_speeds():
-    from hopnewton.optimal.floor_table import continuation, ramp_speeds
+    from hopnewton.tools.optimal.floor_table import continuation, ramp_speeds
 
     assert continuation(0.5, 1.5, 0.25) == [0.75, 1.0, 1.25, 1.5]
     assert continuation(1.0, 1.5, 0.3) == [1.25, 1.5]  # equal steps of at most 0.3
@@ -200,7 +200,7 @@ def test_continuation_speeds():
 def test_merge_keeps_unsolved_cells_and_the_better_hop():
     """Cells not re-solved stay (and get the old table's command); a periodic hop replaces a non-periodic one, a
     cheaper periodic hop a dearer one, but not the other way round; the result is in grid order."""
-    from hopnewton.optimal.floor_table import merge_cells
+    from hopnewton.tools.optimal.floor_table import merge_cells
 
     old = {"command": "grid", "details": [_hop(0.0, 0.5, True, 0.9), _hop(1.0, 0.5, False, 1.1)]}
     old["details"] += [_hop(0.5, 0.35, True, 0.7)]
@@ -222,8 +222,8 @@ def test_solve_cells_continues_from_the_last_periodic_hop(tmp_path, monkeypatch)
     import json
     from types import SimpleNamespace
 
-    from hopnewton.metrics import power_floor
-    from hopnewton.optimal import optimal_hop as oh
+    from hopnewton.eval.metrics import power_floor
+    from hopnewton.tools.optimal import optimal_hop as oh
 
     floor = tmp_path / "floor.json"
     table = oh.floor_table([_hop(0.5, 0.5, True, 1.0), _hop(1.0, 0.5, False, 1.2)], command="grid")
@@ -266,7 +266,7 @@ def test_solve_cells_does_not_repeat_a_stage(tmp_path, monkeypatch):
     import json
     from types import SimpleNamespace
 
-    from hopnewton.optimal import optimal_hop as oh
+    from hopnewton.tools.optimal import optimal_hop as oh
 
     calls = []
 
@@ -288,7 +288,7 @@ def test_solve_cells_does_not_repeat_a_stage(tmp_path, monkeypatch):
 
 
 def test_a_bad_warm_file_is_one_line(tmp_path, capsys):
-    from hopnewton.optimal.optimal_hop import main
+    from hopnewton.tools.optimal.optimal_hop import main
 
     bad = tmp_path / "notes.json"
     bad.write_text("{}")
@@ -311,7 +311,7 @@ class _ToyTape:
     P = mean p^2, pen = 0; float32 outputs."""
 
     def __init__(self, n_ctrl=4, seed=0):
-        from hopnewton.optimal.problem import RESIDUAL_SCALES, to_params
+        from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, to_params
 
         rng = np.random.default_rng(seed)
         self.n_ctrl, self.n_params = n_ctrl, 2 * n_ctrl + 5
@@ -350,7 +350,7 @@ class _ToyTape:
 def test_residual_jacobian_from_loss_gradients():
     """residual_jacobian's rows (a gradient at weight w_k = F / (2 scale_k r_k) less the power's gradient) are the
     Jacobian of the scaled residuals in optimizer units (the apex state's STATE_SCALES applied), to float32."""
-    from hopnewton.optimal.problem import RESIDUAL_SCALES, STATE_SCALES, residual_jacobian, to_params
+    from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, STATE_SCALES, residual_jacobian, to_params
 
     tape = _ToyTape()
     x = np.random.default_rng(1).uniform(0.2, 0.8, size=tape.n_params)
@@ -367,7 +367,7 @@ def test_restore_periodic_closes_a_hop_within_the_bounds():
     """From a start several units from periodic, the Levenberg-Marquardt restoration ends below its target, inside
     the bounds, with every step it takes lowering the residual; restore_steps=0 in solve() leaves the hop as the
     penalty stages left it, and the default restores it (history 'restore')."""
-    from hopnewton.optimal.problem import RESIDUAL_SCALES, SolveConfig, bounds, restore_periodic, solve, to_params
+    from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, SolveConfig, bounds, restore_periodic, solve, to_params
 
     tape = _ToyTape()
     x0 = np.full(tape.n_params, 0.5)
@@ -389,7 +389,7 @@ def test_restore_periodic_closes_a_hop_within_the_bounds():
 
 def _stride_model(n_ctrl: int = 20, seed: int = 0):
     """A StrideModel with made-up phases, reference and map (a stance at steps 8-12)."""
-    from hopnewton.optimal.closed_loop import STATE_NAMES, STRIDE_INPUTS, STRIDE_OUTPUTS, StrideModel
+    from hopnewton.tools.optimal.closed_loop import STATE_NAMES, STRIDE_INPUTS, STRIDE_OUTPUTS, StrideModel
 
     rng = np.random.default_rng(seed)
     no, ns, ni = len(STRIDE_OUTPUTS), len(STATE_NAMES), len(STRIDE_INPUTS)
@@ -406,7 +406,7 @@ def _stride_model(n_ctrl: int = 20, seed: int = 0):
 def test_phase_windows_and_the_touchdown_phase():
     """The hop's phases from its contact flags; the feed-forward's step runs on from the apex until the touchdown,
     waits at the step before the optimized touchdown if the foot lands late, and then runs from the touchdown."""
-    from hopnewton.optimal.closed_loop import phase_step, phase_windows
+    from hopnewton.tools.optimal.closed_loop import phase_step, phase_windows
 
     contact = np.zeros(200, int)
     contact[83:121] = 1  # touchdown in control step 8, last contact in step 12
@@ -426,7 +426,7 @@ def test_stride_throttle_signs_windows_and_clipping():
     """In flight, a body pitched past the reference gets more front than back thrust (front thrust pitches it back),
     the lean input shifts that reference only in the descent; the pulse scale acts from touchdown to the end of the
     ascent; the throttles stay in [0, 1]; in stance there is no pitch feedback."""
-    from hopnewton.optimal.closed_loop import STRIDE_STEPS, StrideGains, stride_throttle
+    from hopnewton.tools.optimal.closed_loop import STRIDE_STEPS, StrideGains, stride_throttle
 
     model, gains = _stride_model(), StrideGains()
     zero = np.zeros(4)
@@ -450,7 +450,7 @@ def test_stride_throttle_signs_windows_and_clipping():
 def test_roll_loop_sign_and_windows():
     """A body rolled positive (or rolling positive) in flight gets less thrust on its +y rotors and more on its -y
     ones, the pairs' front/back split kept; in stance the rotors get the pair throttles alone; clipped to [0, 1]."""
-    from hopnewton.optimal.closed_loop import StrideGains, with_roll_loop
+    from hopnewton.tools.optimal.closed_loop import StrideGains, with_roll_loop
 
     model, gains = _stride_model(), StrideGains()
     group, side = np.array([0, 1, 1, 0]), np.array([-1.0, -1.0, 1.0, 1.0])
@@ -472,7 +472,7 @@ def test_roll_loop_sign_and_windows():
 def test_stride_inputs_reduce_the_predicted_residual_within_bounds():
     """The per-hop least squares: its inputs lower the linear model's scaled residual below doing nothing, stay
     within +-max_input, shrink with the damping, and are zero with max_input = 0 (the feed-forward alone)."""
-    from hopnewton.optimal.closed_loop import OUTPUT_SCALES, StrideGains, stride_inputs
+    from hopnewton.tools.optimal.closed_loop import OUTPUT_SCALES, StrideGains, stride_inputs
 
     model = _stride_model(seed=3)
     s = model.s_star + np.array([0.01, 0.1, -0.02, 0.002])
@@ -496,8 +496,8 @@ def test_the_stride_controller_holds_a_toy_hop_that_drifts_open_loop():
     height) in MuJoCo, apex to apex: open loop the apex sinks hop after hop; under the stride controller (its
     one-hop model measured in MuJoCo first) the second hop's apex stays within a third of the open loop's error, and
     the extra pulse costs power."""
-    from hopnewton.optimal.closed_loop import StrideGains, closed_loop, fit_stride_model
-    from hopnewton.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
+    from hopnewton.tools.optimal.closed_loop import StrideGains, closed_loop, fit_stride_model
+    from hopnewton.tools.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
 
     z = 0.25
     n = control_steps(passive_period_s(z))
@@ -517,7 +517,7 @@ def test_the_stride_controller_holds_a_toy_hop_that_drifts_open_loop():
 
 def _toy_hop():
     """The low in-place hop from the heuristic start (not optimized; its apex sinks open loop)."""
-    from hopnewton.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
+    from hopnewton.tools.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
 
     z = 0.25
     n = control_steps(passive_period_s(z))
@@ -528,7 +528,7 @@ def test_phase_rule_moves_the_arrival_to_the_fixed_points_phase():
     """The descent input puts the predicted arrival on the fixed point's phase: to the nearest such time (at most
     half a millisecond away), or a millisecond later where the nearest would need a negative descent input (clipped
     away on a descent without feed-forward); nothing where the descent input does not move the arrival."""
-    from hopnewton.optimal.fixed_point import DESCENT, phase_rule
+    from hopnewton.tools.optimal.fixed_point import DESCENT, phase_rule
 
     arrival = {"ds": [0.0, 0.0, 0.0, 500.0], "dv": [0.0, 0.0, 0.3, 0.0, 0.0, 2.0], "v_star": 1.0}
     h = np.asarray(arrival["dv"])
@@ -547,7 +547,7 @@ def test_phase_rule_moves_the_arrival_to_the_fixed_points_phase():
 
 def test_stride_inputs_with_a_gain_feed_back_around_the_fixed_points_inputs():
     """With a gain (the LQR path): v = v* - K (s - s*) within +-max_input; v* itself at s*, and with max_input = 0."""
-    from hopnewton.optimal.closed_loop import StrideGains, stride_inputs
+    from hopnewton.tools.optimal.closed_loop import StrideGains, stride_inputs
 
     model = _stride_model()
     model.v_star = np.array([1.0, -0.5, 0.2, 0.0])
@@ -563,9 +563,9 @@ def test_hop_batch_runs_each_env_as_its_own_hop():
     """Two envs of one batched ApexHopper, from different apexes and with different inputs, run different hops, and
     the second ends where a single-env hop from its apex with its inputs ends (same state, energy, duration), with
     the foot's arrival between the last millisecond above the ground and the first at or below it."""
-    from hopnewton.optimal.apex_hops import ApexHopper, start_state
-    from hopnewton.optimal.closed_loop import StrideGains, base_model, controlled_step
-    from hopnewton.optimal.replay import apex_state
+    from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
+    from hopnewton.tools.optimal.closed_loop import StrideGains, base_model, controlled_step
+    from hopnewton.tools.optimal.replay import apex_state
 
     sol, gains = _toy_hop(), StrideGains(interpolate=True)
     batch = ApexHopper(num_envs=2)
@@ -595,7 +595,7 @@ def test_fixed_point_iteration_sets_the_touchdown_phase_and_lowers_the_residual(
     """The MuJoCo fixed point on the toy hop (its apex sinks by three units a hop, its foot lands at phase 0.49 of
     MuJoCo's step against the target 0.75): the descent input moves the arrival onto the target phase first, then
     a Levenberg-Marquardt step lowers the height residual; the worst of the residuals it solves falls by a third."""
-    from hopnewton.optimal.fixed_point import PERIODIC, FixedPointConfig, find_fixed_point
+    from hopnewton.tools.optimal.fixed_point import PERIODIC, FixedPointConfig, find_fixed_point
 
     _model, history = find_fixed_point(_toy_hop(), cfg=FixedPointConfig(iterations=3, batch=10))
 

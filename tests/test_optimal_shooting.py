@@ -1,5 +1,5 @@
 """The hop's start past its apex (``StrideGains.apex_time``, the phase rule's v_z term) and the per-hop shooting
-(``hopnewton/optimal/shooting.py``) on the toy in-place hop of test_optimal.py."""
+(``hopnewton/tools/optimal/shooting.py``) on the toy in-place hop of test_optimal.py."""
 
 import json
 from dataclasses import replace
@@ -11,7 +11,7 @@ import pytest
 
 def _toy_hop():
     """The low in-place hop from the heuristic start (not optimized; its apex sinks by about three units a hop)."""
-    from hopnewton.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
+    from hopnewton.tools.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
 
     z = 0.25
     n = control_steps(passive_period_s(z))
@@ -22,7 +22,7 @@ def test_phase_rule_counts_the_start_past_the_apex():
     """A start with v_z < 0 (the hop's first millisecond past its apex) moves the predicted arrival by
     arrival["vz"] v_z, and the rule puts that arrival back on the fixed point's phase, by at most half a millisecond;
     without the key the rule is as before."""
-    from hopnewton.optimal.fixed_point import DESCENT, phase_rule
+    from hopnewton.tools.optimal.fixed_point import DESCENT, phase_rule
 
     arrival = {"ds": [0.0, 0.0, 0.0, 500.0], "dv": [0.0, 0.0, 0.3, 0.0, 0.0, 2.0], "v_star": 1.0, "vz": 108.0}
     h = np.asarray(arrival["dv"])
@@ -42,8 +42,8 @@ def test_apex_time_indexes_the_descent_by_the_time_since_the_apex():
     reference of that much later (interpolated); after the touchdown, and without apex_time, the control step's."""
     from dataclasses import replace
 
-    from hopnewton.optimal.apex_hops import ApexHopper, start_state
-    from hopnewton.optimal.closed_loop import (
+    from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
+    from hopnewton.tools.optimal.closed_loop import (
         StrideGains,
         _ff,
         base_model,
@@ -52,7 +52,7 @@ def test_apex_time_indexes_the_descent_by_the_time_since_the_apex():
         stride_throttle,
         with_roll_loop,
     )
-    from hopnewton.optimal.problem import throttles
+    from hopnewton.tools.optimal.problem import throttles
 
     sol, gains = _toy_hop(), StrideGains(interpolate=True, pitch=0.1, pitch_rate=0.0)
     hopper = ApexHopper()
@@ -84,8 +84,8 @@ def test_shooting_plans_each_hop_in_mujoco_and_holds_the_toy_hop():
     """From the toy hop's apex (its feed-forward alone sinks the next apex by about three units), the per-hop
     solve finds inputs whose planned next apex is the main hopper's to 1e-4 units (the planning envs run the same
     hop), closer to the target than the feed-forward's, and two hops under it stay within a unit in height."""
-    from hopnewton.optimal.apex_hops import ApexHopper, start_state
-    from hopnewton.optimal.closed_loop import (
+    from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
+    from hopnewton.tools.optimal.closed_loop import (
         FP_INPUTS,
         OUTPUT_SCALES,
         StrideGains,
@@ -93,8 +93,8 @@ def test_shooting_plans_each_hop_in_mujoco_and_holds_the_toy_hop():
         controlled_step,
         hop_outputs,
     )
-    from hopnewton.optimal.replay import apex_state
-    from hopnewton.optimal.shooting import ShootingConfig, shooting_closed_loop
+    from hopnewton.tools.optimal.replay import apex_state
+    from hopnewton.tools.optimal.shooting import ShootingConfig, shooting_closed_loop
 
     sol, gains = _toy_hop(), StrideGains(interpolate=True, roll_lean=0.5)
     hopper = ApexHopper()
@@ -120,9 +120,9 @@ def _fake_fixed_point(calls):
     phase rule, no gain) that records what it was asked."""
 
     def fake(solution, gains, cfg, device, log, start):
-        from hopnewton.optimal.apex_hops import ApexHopper
-        from hopnewton.optimal.closed_loop import FP_INPUTS, base_model
-        from hopnewton.optimal.replay import apex_state
+        from hopnewton.tools.optimal.apex_hops import ApexHopper
+        from hopnewton.tools.optimal.closed_loop import FP_INPUTS, base_model
+        from hopnewton.tools.optimal.replay import apex_state
 
         calls.append({"gains": gains, "cfg": cfg, "start": start})
         model = base_model(solution, gains, ApexHopper(device))
@@ -139,9 +139,9 @@ def test_the_cli_plans_around_the_fixed_point_with_the_headline_settings(monkeyp
     apex_time) and the planned hops (the roll loop) as ``shooting.HEADLINE_RUN``; one planned hop of the toy hop runs
     (its traces and the fixed point's report in the record); plain --fixed-point keeps FP_GAINS, the default config and
     start, and the LQR."""
-    from hopnewton.optimal import fixed_point, shooting
-    from hopnewton.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig
-    from hopnewton.optimal.optimal_hop import closed_loop_check, fixed_point_run, parse_args
+    from hopnewton.tools.optimal import fixed_point, shooting
+    from hopnewton.tools.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig
+    from hopnewton.tools.optimal.optimal_hop import closed_loop_check, fixed_point_run, parse_args
 
     calls = []
     monkeypatch.setattr(fixed_point, "fixed_point_model", _fake_fixed_point(calls))
@@ -167,7 +167,7 @@ def test_the_cli_plans_around_the_fixed_point_with_the_headline_settings(monkeyp
 
 
 def test_stride_model_json_round_trip_and_floor_cell_lookup():
-    from hopnewton.optimal.closed_loop import StrideModel, floor_cell
+    from hopnewton.tools.optimal.closed_loop import StrideModel, floor_cell
 
     model = StrideModel(
         s_star=np.array([0.1, 0.2, 1.5, 0.4]),

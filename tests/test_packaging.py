@@ -37,8 +37,8 @@ def test_the_installed_package_finds_its_asset_models_and_writes_under_the_worki
     got = _python(
         installed,
         "import json, hopnewton, tasks\n"
-        "from hopnewton.model import read_asset\n"
-        "from hopnewton.train import default_init, parse_args\n"
+        "from hopnewton.physics.asset import read_asset\n"
+        "from hopnewton.rl.train import default_init, parse_args\n"
         "a = read_asset(hopnewton.DEFAULT_ASSET)\n"
         "init = default_init(parse_args(['--task', 'hop_forward']), 'cpu')\n"
         "print(json.dumps({'pkg': hopnewton.__file__, 'asset': str(hopnewton.DEFAULT_ASSET), 'init': init,\n"
@@ -60,7 +60,7 @@ def test_a_clone_run_config_evaluates_with_the_installed_asset(installed, record
         installed,
         "import json\n"
         "from hopnewton import MODELS_DIR\n"
-        "from hopnewton.config import run_env_config\n"
+        "from hopnewton.rl.run_config import run_env_config\n"
         "run = json.loads((MODELS_DIR / 'hop_in_place' / 'config.json').read_text())\n"
         f"run['env']['sim']['asset'] = {recorded!r}\n"
         "cfg = run_env_config('hop_in_place', run['env'])\n"

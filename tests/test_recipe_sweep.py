@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from hopnewton import REPO_ROOT
-from hopnewton.config import to_jsonable
+from hopnewton.rl.run_config import to_jsonable
 from tasks import hop_forward
 
 SWEEP = REPO_ROOT / "docs" / "runs" / "recipe_sweep"
@@ -39,7 +39,7 @@ def _changed(cfg, base) -> dict:
 
 
 def test_the_sweep_spec_names_every_candidate():
-    from hopnewton.sweep import load_sweep
+    from hopnewton.tools.sweep import load_sweep
 
     files = set()
     for name in ("s2", "s3"):
@@ -84,7 +84,7 @@ def test_s2_and_s3_candidates_train_on_the_fixed_contact(path):
 def test_s4_candidates_are_their_sources_with_a_1200_iteration_budget(name, source):
     import dataclasses
 
-    from hopnewton.sweep import load_sweep
+    from hopnewton.tools.sweep import load_sweep
 
     assert {c.name for c in load_sweep(SWEEP / "s4" / "sweep.toml").candidates} == {p.stem for p in NEXT}
     c, src = _load(SWEEP / "s4" / "candidates" / f"{name}.py"), _load(SWEEP / source)
@@ -105,10 +105,10 @@ def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):
     PTX) without a GPU, and the script rejects an architecture that is not a compute capability."""
     import warp as wp
 
-    import hopnewton.motor
+    import hopnewton.physics.motor
 
     aot = _load(REPO_ROOT / "docs" / "runs" / "recipe_sweep" / "aot_cache.py")
-    module = wp.get_module(hopnewton.motor.__name__)
+    module = wp.get_module(hopnewton.physics.motor.__name__)
     for use_ptx in (False, True):
         wp.compile_aot_module(module, arch=90, module_dir=tmp_path, use_ptx=use_ptx)
     assert list(tmp_path.rglob("*.sm90.cubin")) and list(tmp_path.rglob("*.sm90.ptx"))
@@ -120,8 +120,8 @@ def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):
 def test_s5_overrides_apply_to_the_default():
     """Sweep s5's candidates are override sets on today's tasks/hop_forward.py; each builds a config that differs from
     the task's only in the PPO update counts it names."""
-    from hopnewton.sweep import load_sweep
-    from hopnewton.train import build_configs, parse_args
+    from hopnewton.rl.train import build_configs, parse_args
+    from hopnewton.tools.sweep import load_sweep
 
     sweep = load_sweep(SWEEP / "s5" / "sweep.toml")
     assert sweep.task == "hop_forward" and all(c.task_file is None for c in sweep.candidates)

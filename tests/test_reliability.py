@@ -9,12 +9,13 @@ from pathlib import Path
 
 import pytest
 
-from hopnewton import DEFAULT_ASSET, REPO_ROOT, fuzz
-from hopnewton import benchmark as bench
-from hopnewton import evaluate as ev
-from hopnewton import export_policy as xp
-from hopnewton import export_usd as xu
-from hopnewton import sensitivity as sens
+from hopnewton import DEFAULT_ASSET, REPO_ROOT
+from hopnewton.apps import export_policy as xp
+from hopnewton.eval import evaluate as ev
+from hopnewton.eval.usd import writer as xu
+from hopnewton.tools import benchmark as bench
+from hopnewton.tools import fuzz
+from hopnewton.tools import sensitivity as sens
 
 DOCS = REPO_ROOT / "docs"
 MODEL = REPO_ROOT / "models" / "hop_forward"
@@ -213,7 +214,7 @@ def test_a_duration_shorter_than_one_step_is_refused(script, tmp_path, capsys):
 
 
 def test_check_num_envs_counts_host_and_device():
-    from hopnewton.limits import ENV_BYTES_PER_ENV, ResourceError, check_num_envs, host_memory_bytes
+    from hopnewton.util.limits import ENV_BYTES_PER_ENV, ResourceError, check_num_envs, host_memory_bytes
 
     assert check_num_envs(16, "cpu") == 16 * ENV_BYTES_PER_ENV
     ram = host_memory_bytes()
@@ -349,7 +350,7 @@ _ROTOR_0 = "double3 xformOp:translate = (0.03252691193458118, -0.032526911934581
     ],
 )
 def test_bad_physical_values_in_the_usd_are_named(old, new, expected, tmp_path):
-    from hopnewton.model import AssetError, read_asset
+    from hopnewton.physics.asset import AssetError, read_asset
 
     text = DEFAULT_ASSET.read_text()
     assert old in text
@@ -362,20 +363,20 @@ def test_bad_physical_values_in_the_usd_are_named(old, new, expected, tmp_path):
 
 
 def _env_cfg(**kw):
-    from hopnewton.env import EnvConfig
+    from hopnewton.env.env import EnvConfig
 
     return EnvConfig(**kw)
 
 
 def _rand_cfg(**kw):
-    from hopnewton.env import RandomizationConfig
+    from hopnewton.env.env import RandomizationConfig
 
     return RandomizationConfig(**kw)
 
 
 def _sim_cfg(**kw):
-    from hopnewton.env import EnvConfig
-    from hopnewton.sim import SimConfig
+    from hopnewton.env.env import EnvConfig
+    from hopnewton.physics.sim import SimConfig
 
     return EnvConfig(sim=SimConfig(**kw))
 
@@ -410,8 +411,8 @@ def test_bad_config_values_are_named(make, kwargs, expected):
 
 
 def test_fields_assigned_after_construction_are_checked_by_the_env():
-    from hopnewton.config import OverrideError, apply_override
-    from hopnewton.env import EnvConfig, HopEnv
+    from hopnewton.env.env import EnvConfig, HopEnv
+    from hopnewton.rl.run_config import OverrideError, apply_override
 
     cfg = EnvConfig(num_envs=2)
     cfg.randomization.mass_scale = (-1.0, 1.0)

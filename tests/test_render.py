@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hopnewton import DEFAULT_ASSET, REPO_ROOT
-from hopnewton.render import OffscreenRenderer
+from hopnewton.eval.render import OffscreenRenderer
 
 UPRIGHT = np.array([0.0, 0.0, 0.0, 1.0])
 
@@ -50,7 +50,7 @@ def test_camera_follows_the_hopper(renderer):
 
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])
 def test_evaluate_records_its_rollout(tmp_path, suffix):
-    from hopnewton import evaluate as ev
+    from hopnewton.eval import evaluate as ev
 
     video = tmp_path / f"clip{suffix}"
     args = ev.parse_args(
@@ -76,7 +76,7 @@ def test_evaluate_records_its_rollout(tmp_path, suffix):
     ],
 )
 def test_bad_record_options_are_one_line(tmp_path, capsys, extra, message):
-    from hopnewton.evaluate import main
+    from hopnewton.eval.evaluate import main
 
     extra = [str(tmp_path / e) if e.startswith("clip") else e for e in extra]
     argv = ["--policy", "hover", "--num-envs", "2", "--duration", "0.2", "--out", str(tmp_path / "o"), *extra]
@@ -102,7 +102,7 @@ def test_window_without_a_display_is_one_line_naming_the_way_out(tmp_path):
 
 
 def test_play_headless_runs_its_steps_at_the_command():
-    from hopnewton.play import live, parse_args
+    from hopnewton.eval.play import live, parse_args
 
     ckpt = str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt")
     done = live(parse_args(["--checkpoint", ckpt, "--viewer", "null", "--duration", "0.5", "--vx", "0"]))
@@ -118,7 +118,7 @@ class _Keys:
 
 
 def test_arrow_keys_steer_once_per_press_inside_the_range():
-    from hopnewton.play import KeyEdges, _steer
+    from hopnewton.eval.play import KeyEdges, _steer
 
     class Commands:
         vx = np.array([1.95], np.float32)
@@ -136,7 +136,7 @@ def test_arrow_keys_steer_once_per_press_inside_the_range():
 
 
 def test_exported_onnx_and_torchscript_play_as_the_checkpoint():
-    from hopnewton.play import live, parse_args
+    from hopnewton.eval.play import live, parse_args
 
     exported = REPO_ROOT / "models" / "hop_in_place" / "exported"
     runs = {}

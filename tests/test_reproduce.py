@@ -6,7 +6,7 @@ import tarfile
 import pytest
 
 import tasks
-from hopnewton.reproduce import main, parse_args
+from hopnewton.tools.reproduce.run import main, parse_args
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def test_update_repo_refuses_an_incomplete_run(quick_run, tmp_path):
     """--update-repo replaces committed models only from a run where every task finished; nothing is touched else."""
     import shutil
 
-    from hopnewton.report import ReportError, update_repo
+    from hopnewton.tools.reproduce.report import ReportError, update_repo
 
     out = tmp_path / "run"
     shutil.copytree(quick_run, out)
@@ -89,8 +89,8 @@ def test_a_training_stopped_by_its_time_limit_is_continued_not_restarted(tmp_pat
     not evaluate; --continue resumes its last checkpoint to the budget, and the record is of the whole training."""
     import dataclasses
 
-    from hopnewton.report import read_json
-    from hopnewton.reproduce import QUICK, ReproduceError, worker
+    from hopnewton.tools.reproduce.report import read_json
+    from hopnewton.tools.reproduce.run import QUICK, ReproduceError, worker
 
     size = dataclasses.replace(QUICK, train_args=("--num-envs", "4", "--max-iterations", "3", "--from-scratch"))
     out = tmp_path / "run"

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hopnewton import rewards
-from hopnewton.motor import MotorConfig
-from hopnewton.rewards import NUM_TERMS, TERM_NAMES, RewardConfig
+from hopnewton.env import rewards
+from hopnewton.env.rewards import NUM_TERMS, TERM_NAMES, RewardConfig
+from hopnewton.physics.motor import MotorConfig
 
 DEVICE = "cpu"
 G = 9.81
@@ -310,8 +310,8 @@ def test_paper_preset_is_the_paper_reward():
 
 def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
     """Runs trained before the rename saved the wasted-power weight as w_eff (the committed models' config.json)."""
-    from hopnewton.config import from_jsonable, with_current_names
-    from hopnewton.env_config import EnvConfig
+    from hopnewton.env.config import EnvConfig
+    from hopnewton.rl.run_config import from_jsonable, with_current_names
 
     assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
     saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
@@ -340,7 +340,7 @@ def test_waste_scaled_by_tracking(seed):
 
 
 def test_a_config_saved_before_waste_by_tracking_trains_as_then():
-    from hopnewton.config import from_jsonable, to_jsonable
+    from hopnewton.rl.run_config import from_jsonable, to_jsonable
 
     saved = to_jsonable(RewardConfig())
     del saved["waste_by_tracking"]

@@ -19,8 +19,8 @@ import pytest
 import warp as wp
 
 import tasks
-from hopnewton.env import HopEnv, sample_reset_inputs
-from hopnewton.env_kernels import resample_commands_kernel, sample_reset_kernel
+from hopnewton.env.env import HopEnv, sample_reset_inputs
+from hopnewton.env.kernels import resample_commands_kernel, sample_reset_kernel
 
 N = 4096
 CORR_BOUND = 4.5 / np.sqrt(N)
@@ -172,9 +172,9 @@ def test_resampled_commands_cover_the_box_and_are_independent():
 @pytest.fixture(scope="module")
 def eval_env():
     """An env as evaluation builds it (rollout.build_env_config) over the grid's command box, randomization on."""
-    from hopnewton.eval_args import EvalArgs
-    from hopnewton.policies import PolicySource
-    from hopnewton.rollout import build_env_config
+    from hopnewton.eval.policies import PolicySource
+    from hopnewton.eval.rollout import build_env_config
+    from hopnewton.eval.settings import EvalArgs
 
     cfg = _config()
     source = PolicySource(kind="zero", label="zero", task="hop_forward")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hopnewton import sensitivity as S
+from hopnewton.tools import sensitivity as S
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import warp as wp
 
-from hopnewton.analytic import spring_mass_stance
-from hopnewton.graph import CapturedStep
-from hopnewton.sim import HopperSim, SimConfig
+from hopnewton.physics.analytic import spring_mass_stance
+from hopnewton.physics.graph import CapturedStep
+from hopnewton.physics.sim import HopperSim, SimConfig
 
 G = 9.81
 

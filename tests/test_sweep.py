@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from hopnewton import REPO_ROOT
-from hopnewton.sweep import SweepError, load_sweep, parse_args, rank, run_sweep, training_complete
+from hopnewton.tools.sweep import SweepError, load_sweep, parse_args, rank, run_sweep, training_complete
 
 CANDIDATE = REPO_ROOT / "docs" / "runs" / "recipe_sweep" / "s2" / "candidates" / "r3_curfast.py"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from hopnewton.train import main
+from hopnewton.rl.train import main
 
 
 def _run(tmp_path: Path, *extra: str) -> Path:
@@ -44,8 +44,8 @@ def test_exported_policy_equals_live_policy(first_run):
     from rsl_rl.runners import OnPolicyRunner
 
     import tasks
-    from hopnewton.env import HopEnv
-    from hopnewton.policy import actions_to_throttle
+    from hopnewton.env.env import HopEnv
+    from hopnewton.rl.export import actions_to_throttle
 
     env_cfg, ppo_cfg = tasks.load("hop_forward")
     env_cfg.num_envs = 8
@@ -160,7 +160,7 @@ def test_log_root_that_cannot_be_made(tmp_path, capsys):
 
 
 def test_runs_started_in_the_same_second_get_their_own_directories(tmp_path):
-    from hopnewton.train import make_log_dir
+    from hopnewton.rl.train import make_log_dir
 
     dirs = {make_log_dir(tmp_path, "hop_forward", "run") for _ in range(3)}
     assert len(dirs) == 3 and all(d.is_dir() for d in dirs)
@@ -187,8 +187,8 @@ def test_cpu_default_starts_from_the_committed_hopping_policy(tmp_path, capsys):
 
     import tasks
     from hopnewton import REPO_ROOT
-    from hopnewton.env import HopEnv
-    from hopnewton.train import default_init, parse_args
+    from hopnewton.env.env import HopEnv
+    from hopnewton.rl.train import default_init, parse_args
 
     run = _run(tmp_path, "--max-iterations", "1")  # _run passes --from-scratch
     assert json.loads((run / "config.json").read_text())["init_from"] is None
@@ -243,7 +243,7 @@ def test_corrupt_checkpoint(tmp_path, capsys):
 
 def test_overrides_reach_nested_and_frozen_configs():
     import tasks
-    from hopnewton.config import OverrideError, apply_override
+    from hopnewton.rl.run_config import OverrideError, apply_override
 
     env_cfg, ppo_cfg = tasks.load("hop_forward")
     root = {"env": env_cfg, "ppo": ppo_cfg}
@@ -266,7 +266,7 @@ def test_overrides_reach_nested_and_frozen_configs():
 
 
 def test_overrides_may_sit_between_options():
-    from hopnewton.train import parse_args
+    from hopnewton.rl.train import parse_args
 
     args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_waste=0.3"])
     assert args.overrides == ["ppo.save_interval=5", "env.reward.w_waste=0.3"] and args.run_name == "x"
@@ -274,7 +274,7 @@ def test_overrides_may_sit_between_options():
 
 def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
     """Under torchrun each rank builds its env on cuda:LOCAL_RANK with seed + RANK (no GPU needed to check)."""
-    from hopnewton.train import build_configs, parse_args
+    from hopnewton.rl.train import build_configs, parse_args
 
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("LOCAL_RANK", "1")
@@ -284,7 +284,7 @@ def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
 
 
 def test_export_checkpoint_matches_end_of_run_export(first_run, tmp_path):
-    from hopnewton.export_policy import export
+    from hopnewton.apps.export_policy import export
 
     paths = export(first_run / "model_1.pt", tmp_path / "exp")
     obs = torch.randn(5, 18)
@@ -297,7 +297,7 @@ def test_export_checkpoint_matches_end_of_run_export(first_run, tmp_path):
 def test_cpu_training_takes_the_cores_the_load_leaves():
     """Without OMP_NUM_THREADS a CPU training takes the cores left free by the last minute's load (at least one); with
     it, torch's own choice stands. So two trainings started one after the other on 2 cores take one each."""
-    from hopnewton.train import cpu_threads
+    from hopnewton.rl.train import cpu_threads
 
     def load(x):
         return lambda: (x, x, x)

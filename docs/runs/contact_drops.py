@@ -10,7 +10,7 @@ import newton
 import numpy as np
 import warp as wp
 
-from hopnewton.env import EnvConfig, HopEnv
+from hopnewton.env.env import EnvConfig, HopEnv
 
 zetas = [0.2, 0.25, 0.3, 0.33, 0.36, 0.5, 0.7, 1.0]
 

@@ -12,8 +12,8 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.apex_hops import ApexHopper
-from hopnewton.optimal.closed_loop import (
+from hopnewton.tools.optimal.apex_hops import ApexHopper
+from hopnewton.tools.optimal.closed_loop import (
     OUTPUT_SCALES,
     STATE_STEPS,
     StrideGains,
@@ -23,9 +23,9 @@ from hopnewton.optimal.closed_loop import (
     fit_stride_model,
     solution_from_record,
 )
-from hopnewton.optimal.kernels import RESIDUAL_NAMES
-from hopnewton.optimal.problem import RESIDUAL_SCALES
-from hopnewton.optimal.replay import apex_state
+from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
+from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
+from hopnewton.tools.optimal.replay import apex_state
 
 data = json.load(open(sys.argv[1]))
 if "details" in data:

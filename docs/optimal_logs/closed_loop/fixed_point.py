@@ -20,11 +20,11 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.closed_loop import closed_loop, solution_from_record
-from hopnewton.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
-from hopnewton.optimal.floor_table import jsonable
-from hopnewton.optimal.kernels import RESIDUAL_NAMES
-from hopnewton.optimal.problem import RESIDUAL_SCALES
+from hopnewton.tools.optimal.closed_loop import closed_loop, solution_from_record
+from hopnewton.tools.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
+from hopnewton.tools.optimal.floor_table import jsonable
+from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
+from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
 
 np.set_printoptions(linewidth=160, precision=3, suppress=True)
 vx, z, hops = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])

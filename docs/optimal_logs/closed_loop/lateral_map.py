@@ -14,8 +14,8 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.apex_hops import ApexHopper, start_state
-from hopnewton.optimal.closed_loop import (
+from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
+from hopnewton.tools.optimal.closed_loop import (
     boundary_state,
     controlled_step,
     floor_cell,

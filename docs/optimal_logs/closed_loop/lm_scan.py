@@ -14,9 +14,9 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.apex_hops import ApexHopper
-from hopnewton.optimal.closed_loop import base_model, solution_from_record
-from hopnewton.optimal.fixed_point import (
+from hopnewton.tools.optimal.apex_hops import ApexHopper
+from hopnewton.tools.optimal.closed_loop import base_model, solution_from_record
+from hopnewton.tools.optimal.fixed_point import (
     FP_GAINS,
     FP_UNKNOWNS,
     PERIODIC,
@@ -25,7 +25,7 @@ from hopnewton.optimal.fixed_point import (
     evaluate_hops,
     fp_residual,
 )
-from hopnewton.optimal.replay import apex_state
+from hopnewton.tools.optimal.replay import apex_state
 
 np.set_printoptions(linewidth=200, precision=2, suppress=True)
 vx, z = float(sys.argv[2]), float(sys.argv[3])

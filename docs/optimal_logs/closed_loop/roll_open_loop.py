@@ -6,10 +6,10 @@ import sys
 
 import numpy as np
 
-from hopnewton.optimal.apex_hops import ApexHopper
-from hopnewton.optimal.closed_loop import _ff, solution_from_record
-from hopnewton.optimal.problem import throttles
-from hopnewton.optimal.replay import apex_state
+from hopnewton.tools.optimal.apex_hops import ApexHopper
+from hopnewton.tools.optimal.closed_loop import _ff, solution_from_record
+from hopnewton.tools.optimal.problem import throttles
+from hopnewton.tools.optimal.replay import apex_state
 
 d = json.load(open("docs/optimal_floor.json"))["details"]
 rec = next(c for c in d if c["vx_cmd_m_s"] == float(sys.argv[1]) and c["z_m"] == float(sys.argv[2]))

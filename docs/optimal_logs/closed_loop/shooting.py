@@ -16,9 +16,9 @@ from pathlib import Path
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.closed_loop import floor_cell, record_run
-from hopnewton.optimal.floor_table import jsonable
-from hopnewton.optimal.shooting import shooting_closed_loop
+from hopnewton.tools.optimal.closed_loop import floor_cell, record_run
+from hopnewton.tools.optimal.floor_table import jsonable
+from hopnewton.tools.optimal.shooting import shooting_closed_loop
 
 rec = json.load(open(sys.argv[1]))
 model, gains = record_run(rec)

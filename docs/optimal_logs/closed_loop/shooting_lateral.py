@@ -12,11 +12,11 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.metrics import euler_zyx
-from hopnewton.optimal.apex_hops import ApexHopper, start_state
-from hopnewton.optimal.closed_loop import controlled_step, floor_cell, record_run
-from hopnewton.optimal.problem import RESIDUAL_SCALES
-from hopnewton.optimal.replay import hop_residual
+from hopnewton.eval.metrics import euler_zyx
+from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
+from hopnewton.tools.optimal.closed_loop import controlled_step, floor_cell, record_run
+from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
+from hopnewton.tools.optimal.replay import hop_residual
 
 rec = json.load(open(sys.argv[1]))
 model, gains = record_run(rec)

@@ -7,8 +7,8 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.problem import RESIDUAL_SCALES, to_params, weights
-from hopnewton.optimal.tape import HopTape, TapeConfig
+from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, to_params, weights
+from hopnewton.tools.optimal.tape import HopTape, TapeConfig
 
 d = json.load(open(sys.argv[1]))
 n, vx, z = d["n_ctrl"], d["vx_cmd_m_s"], d["z_m"]
@@ -18,7 +18,7 @@ t0 = time.perf_counter()
 tape.evaluate(to_params(x, n), weights(300.0))
 o = tape.readout()
 print("start", o["energy_j"] / tape.period_s, np.round(o["residual"] / RESIDUAL_SCALES, 2))
-import hopnewton.optimal.problem as P
+import hopnewton.tools.optimal.problem as P
 
 _orig = P.residual_jacobian
 

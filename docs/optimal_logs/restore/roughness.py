@@ -6,8 +6,8 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.optimal.problem import RESIDUAL_SCALES, to_params
-from hopnewton.optimal.tape import HopTape, TapeConfig
+from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, to_params
+from hopnewton.tools.optimal.tape import HopTape, TapeConfig
 
 d = json.load(open(sys.argv[1]))
 n, vx, z = d["n_ctrl"], d["vx_cmd_m_s"], d["z_m"]

@@ -2,7 +2,7 @@
 
 import dataclasses
 
-from hopnewton.env_config import EnvConfig
+from hopnewton.env.config import EnvConfig
 from tasks.ppo import default_budget, default_ppo
 
 

@@ -1,0 +1,2 @@
+"""The entry points behind scripts/ and the console scripts: argument parsing and ``main``, above training and
+evaluation alike."""

@@ -1,0 +1,331 @@
+"""The env's device-side pieces: the episode metric and termination-cause names, and the Warp kernels of one step
+(action mapping, terminations, rewards' non-finite guard, episode statistics, resets and command resampling, the
+critic's extra observations). :class:`hopnewton.env.env.HopEnv` launches them; ``hopnewton.env.env`` re-exports
+the names."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from hopnewton.env.config import EnvConfig, RandomizationConfig  # noqa: F401 (re-exported: hopnewton.env.env.EnvConfig)
+from hopnewton.env.rewards import NUM_TERMS
+
+METRIC_NAMES: tuple[str, ...] = (
+    "power_w",  # mean electrical power of the four motors over the episode [W]
+    "vx_error",  # mean |v_x - v_x_cmd| [m/s]
+    "apex_error",  # mean |z_apex - z_tgt| over the episode's apexes [m] (evaluation's apex: metrics.find_apexes)
+    "contact_fraction",  # fraction of control steps with the foot on the ground
+    "fell",  # 1 if the episode ended in a failure termination
+)
+NUM_METRICS = len(METRIC_NAMES)
+TERMINATION_CAUSES: tuple[str, ...] = ("none", "tilt", "low", "high", "lateral", "nonfinite")
+# Indices into TERMINATION_CAUSES, as the termination kernel writes them (0: no failure).
+CAUSE_TILT = wp.constant(TERMINATION_CAUSES.index("tilt"))
+CAUSE_LOW = wp.constant(TERMINATION_CAUSES.index("low"))
+CAUSE_HIGH = wp.constant(TERMINATION_CAUSES.index("high"))
+CAUSE_LATERAL = wp.constant(TERMINATION_CAUSES.index("lateral"))
+CAUSE_NONFINITE = wp.constant(TERMINATION_CAUSES.index("nonfinite"))
+CRITIC_EXTRA_DIM = 8  # leg_q, leg_qd, foot_height, lin_vel_w (3), mass_scale, contact dampratio
+
+
+# ----------------------------------------------------------------------------------------------- kernels
+
+
+@wp.kernel
+def map_actions_kernel(actions: wp.array2d[float], raw_throttle: wp.array2d[float]):
+    """throttle = (a + 1) / 2 before clipping (clipping and NaN handling: sanitize_throttle_kernel)."""
+    env, i = wp.tid()
+    raw_throttle[env, i] = 0.5 * (actions[env, i] + 1.0)
+
+
+@wp.kernel
+def nonfinite_actions_kernel(raw_throttle: wp.array2d[float], count: wp.array[wp.int32]):
+    """count[env] = this step's non-finite entries of the env's (N, 4) mapped actions (sanitize_throttle_kernel
+    makes them throttle 0 and counts them together with the clipped ones)."""
+    env = wp.tid()
+    n = wp.int32(0)
+    for i in range(4):
+        if not wp.isfinite(raw_throttle[env, i]):
+            n += 1
+    count[env] = n
+
+
+@wp.kernel
+def motor_gain_kernel(throttle: wp.array2d[float], gain: wp.array2d[float], out: wp.array2d[float]):
+    env, i = wp.tid()
+    out[env, i] = wp.clamp(throttle[env, i] * gain[env, i], 0.0, 1.0)
+
+
+@wp.kernel
+def step_means_kernel(
+    inv_substeps: float,
+    thrust_sum: wp.array2d[float],
+    p_elec_sum: wp.array2d[float],
+    p_mech_sum: wp.array2d[float],
+    thrust_mean: wp.array2d[float],
+    p_elec_mean: wp.array2d[float],
+    p_mech_mean: wp.array2d[float],
+):
+    env, i = wp.tid()
+    thrust_mean[env, i] = thrust_sum[env, i] * inv_substeps
+    p_elec_mean[env, i] = p_elec_sum[env, i] * inv_substeps
+    p_mech_mean[env, i] = p_mech_sum[env, i] * inv_substeps
+
+
+@wp.func
+def finite3(v: wp.vec3) -> bool:
+    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+
+
+@wp.kernel
+def termination_kernel(
+    pos_w: wp.array[wp.vec3],
+    quat_w: wp.array[wp.quat],
+    lin_vel_w: wp.array[wp.vec3],
+    ang_vel_w: wp.array[wp.vec3],
+    max_episode_length: int,
+    cos_max_tilt: float,
+    min_height: float,
+    max_height: float,
+    max_lateral: float,
+    episode_length: wp.array[wp.int32],
+    terminated: wp.array[wp.int32],
+    time_out: wp.array[wp.int32],
+    done: wp.array[wp.bool],
+    nonfinite: wp.array[wp.int32],
+    cause: wp.array[wp.int32],
+):
+    """Failure terminations, with their cause (TERMINATION_CAUSES index) and timeouts."""
+    env = wp.tid()
+    episode_length[env] = episode_length[env] + 1
+    p = pos_w[env]
+    q = quat_w[env]
+    bad = 0
+    fail = 0
+    c = 0
+    if not (finite3(p) and finite3(lin_vel_w[env]) and finite3(ang_vel_w[env]) and wp.isfinite(q[3])):
+        bad = 1
+        c = CAUSE_NONFINITE
+    else:
+        r_zz = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))[2]
+        if r_zz < cos_max_tilt:
+            c = CAUSE_TILT
+        elif p[2] < min_height:
+            c = CAUSE_LOW
+        elif p[2] > max_height:
+            c = CAUSE_HIGH
+        elif wp.abs(p[1]) > max_lateral:
+            c = CAUSE_LATERAL
+    if c > 0:
+        fail = 1
+    cause[env] = c
+    t_out = 0
+    if fail == 0 and episode_length[env] >= max_episode_length:
+        t_out = 1
+    terminated[env] = fail
+    time_out[env] = t_out
+    done[env] = fail == 1 or t_out == 1
+    if bad == 1:
+        nonfinite[env] = nonfinite[env] + 1
+
+
+@wp.kernel
+def nonfinite_reward_kernel(
+    cause: wp.array[wp.int32],
+    termination_col: int,
+    w_termination: float,
+    terms: wp.array2d[float],
+    reward: wp.array[float],
+):
+    """An env whose state went non-finite gets only the termination penalty (its other terms are NaN)."""
+    env = wp.tid()
+    if cause[env] == CAUSE_NONFINITE:
+        for k in range(NUM_TERMS):
+            terms[env, k] = 0.0
+        terms[env, termination_col] = -1.0
+        reward[env] = -w_termination
+
+
+@wp.kernel
+def episode_accumulate_kernel(
+    terms: wp.array2d[float],
+    p_elec_mean: wp.array2d[float],
+    pos_w: wp.array[wp.vec3],
+    lin_vel_w: wp.array[wp.vec3],
+    contact: wp.array[wp.int32],
+    touchdown: wp.array[wp.int32],
+    liftoff: wp.array[wp.int32],
+    v_x_cmd: wp.array[float],
+    z_tgt: wp.array[float],
+    terminated: wp.array[wp.int32],
+    cause: wp.array[wp.int32],
+    done: wp.array[wp.bool],
+    episode_length: wp.array[wp.int32],
+    flight: wp.array[wp.vec3],
+    apex_count: wp.array[wp.int32],
+    ep_terms: wp.array2d[float],
+    ep_metrics: wp.array2d[float],
+    last_terms: wp.array2d[float],
+    last_metrics: wp.array2d[float],
+):
+    """Episode sums of the reward terms and task metrics; on done, publish them and restart.
+
+    The apex is evaluation's (``hopnewton.eval.metrics.find_apexes``): the highest COM height of a flight phase, from a
+    liftoff to the next touchdown with no reset between, counted when it lies above both ends (so hovering has
+    none). ``flight[env]`` = (in flight 0/1, height at liftoff, highest height since)."""
+    env = wp.tid()
+    for k in range(NUM_TERMS):
+        ep_terms[env, k] = ep_terms[env, k] + terms[env, k]
+    p = 0.0
+    for i in range(4):
+        p += p_elec_mean[env, i]
+    v = lin_vel_w[env]
+    if cause[env] != CAUSE_NONFINITE:  # a non-finite state contributes no kinematic metrics
+        ep_metrics[env, 0] = ep_metrics[env, 0] + p
+        ep_metrics[env, 1] = ep_metrics[env, 1] + wp.abs(v[0] - v_x_cmd[env])
+        z = pos_w[env][2]
+        f = flight[env]
+        if f[0] > 0.5:
+            zmax = wp.max(f[2], z)
+            f = wp.vec3(1.0, f[1], zmax)
+            if touchdown[env] == 1:
+                if zmax > f[1] and zmax > z:
+                    ep_metrics[env, 2] = ep_metrics[env, 2] + wp.abs(zmax - z_tgt[env])
+                    apex_count[env] = apex_count[env] + 1
+                f = wp.vec3(0.0, 0.0, 0.0)
+        if liftoff[env] == 1:
+            f = wp.vec3(1.0, z, z)
+        flight[env] = f
+        ep_metrics[env, 3] = ep_metrics[env, 3] + float(contact[env])
+    if done[env]:
+        steps = float(wp.max(episode_length[env], 1))
+        for k in range(NUM_TERMS):
+            last_terms[env, k] = ep_terms[env, k]
+            ep_terms[env, k] = 0.0
+        last_metrics[env, 0] = ep_metrics[env, 0] / steps
+        last_metrics[env, 1] = ep_metrics[env, 1] / steps
+        last_metrics[env, 2] = ep_metrics[env, 2] / float(wp.max(apex_count[env], 1))
+        if apex_count[env] == 0:
+            last_metrics[env, 2] = z_tgt[env]  # never left the ground or never came down: the full target
+        last_metrics[env, 3] = ep_metrics[env, 3] / steps
+        last_metrics[env, 4] = float(terminated[env])
+        for m in range(NUM_METRICS):
+            ep_metrics[env, m] = 0.0
+        apex_count[env] = 0
+        flight[env] = wp.vec3(0.0, 0.0, 0.0)  # a flight cut by a reset has no apex
+
+
+@wp.func
+def curriculum_top(vx_range: wp.vec2, vx_max: wp.array[float]) -> float:
+    """The top of the sampled command range: the curriculum's bound, kept inside ``vx_range``."""
+    return wp.max(vx_range[0], wp.min(vx_range[1], vx_max[0]))
+
+
+@wp.kernel
+def sample_reset_kernel(
+    done: wp.array[wp.bool],
+    seed: int,
+    counter: wp.array[wp.int32],
+    vx_range: wp.vec2,
+    vx_max: wp.array[float],
+    z_range: wp.vec2,
+    init_z: wp.vec2,
+    init_vz: wp.vec2,
+    init_vx_frac: wp.vec2,
+    tilt: float,
+    yaw: float,
+    rate: float,
+    gain_range: wp.vec2,
+    randomize_gain: int,
+    joint_q: wp.array2d[float],
+    joint_qd: wp.array2d[float],
+    v_x_cmd: wp.array[float],
+    z_tgt: wp.array[float],
+    gain: wp.array2d[float],
+    throttle_prev: wp.array2d[float],
+    omega: wp.array2d[float],
+    episode_length: wp.array[wp.int32],
+    flight: wp.array[wp.vec3],
+):
+    """Random initial state and commands for the envs that are done."""
+    env = wp.tid()
+    if not done[env]:
+        return
+    state = wp.rand_init(seed, env + done.shape[0] * counter[0])
+    vx_cmd = wp.randf(state, vx_range[0], curriculum_top(vx_range, vx_max))
+    v_x_cmd[env] = vx_cmd
+    z_tgt[env] = wp.randf(state, z_range[0], z_range[1])
+    # Small random attitude: rotation about a random horizontal axis by up to `tilt`.
+    axis_angle = wp.randf(state, 0.0, 2.0 * wp.pi)
+    angle = wp.randf(state, 0.0, tilt)
+    q_tilt = wp.quat_from_axis_angle(wp.vec3(wp.cos(axis_angle), wp.sin(axis_angle), 0.0), angle)
+    q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), wp.randf(state, -yaw, yaw)) * q_tilt
+    joint_q[env, 0] = 0.0
+    joint_q[env, 1] = 0.0
+    joint_q[env, 2] = wp.randf(state, init_z[0], init_z[1])
+    joint_q[env, 3] = q[0]
+    joint_q[env, 4] = q[1]
+    joint_q[env, 5] = q[2]
+    joint_q[env, 6] = q[3]
+    joint_q[env, 7] = 0.0
+    joint_qd[env, 0] = vx_cmd * wp.randf(state, init_vx_frac[0], init_vx_frac[1])
+    joint_qd[env, 1] = 0.0
+    joint_qd[env, 2] = wp.randf(state, init_vz[0], init_vz[1])
+    for k in range(3):
+        joint_qd[env, 3 + k] = wp.randf(state, -rate, rate)
+    joint_qd[env, 6] = 0.0
+    for i in range(4):
+        g = 1.0
+        if randomize_gain == 1:
+            g = wp.randf(state, gain_range[0], gain_range[1])
+        gain[env, i] = g
+        throttle_prev[env, i] = 0.0
+        omega[env, i] = 0.0
+    episode_length[env] = 0
+    flight[env] = wp.vec3(0.0, 0.0, 0.0)
+
+
+@wp.kernel
+def resample_commands_kernel(
+    seed: int,
+    counter: wp.array[wp.int32],
+    episode_length: wp.array[wp.int32],
+    every_steps: int,
+    vx_range: wp.vec2,
+    vx_max: wp.array[float],
+    z_range: wp.vec2,
+    v_x_cmd: wp.array[float],
+    z_tgt: wp.array[float],
+):
+    env = wp.tid()
+    if every_steps > 0 and episode_length[env] > 0 and episode_length[env] % every_steps == 0:
+        state = wp.rand_init(seed + 7919, env + episode_length.shape[0] * counter[0])
+        v_x_cmd[env] = wp.randf(state, vx_range[0], curriculum_top(vx_range, vx_max))
+        z_tgt[env] = wp.randf(state, z_range[0], z_range[1])
+
+
+@wp.kernel
+def increment_kernel(counter: wp.array[wp.int32]):
+    counter[0] = counter[0] + 1
+
+
+@wp.kernel
+def critic_extra_kernel(
+    leg_q: wp.array[float],
+    leg_qd: wp.array[float],
+    foot_height: wp.array[float],
+    lin_vel_w: wp.array[wp.vec3],
+    mass_scale: wp.array[float],
+    dampratio: wp.array[float],
+    out: wp.array2d[float],
+):
+    env = wp.tid()
+    v = lin_vel_w[env]
+    out[env, 0] = leg_q[env]
+    out[env, 1] = leg_qd[env]
+    out[env, 2] = foot_height[env]
+    out[env, 3] = v[0]
+    out[env, 4] = v[1]
+    out[env, 5] = v[2]
+    out[env, 6] = mass_scale[env]
+    out[env, 7] = dampratio[env]

@@ -1,0 +1,266 @@
+"""Play a policy live in one of Newton's viewers and steer its commands, or record it: ``scripts/play.py``.
+
+Live (``--viewer gl``, the default): Newton's OpenGL viewer in a window, the env stepped at the control rate in
+real time, the camera following env 0. Keys (see ``KEYS``): up / down change v_x,cmd by 0.1 m/s, right / left
+z_tgt by 0.05 m (both kept inside the policy's training range), r resets every env, f toggles the camera follow;
+space pauses (the viewer's own key), W A S D and the mouse move the camera. The commands, the speed, the height
+and the electrical power of env 0 are plotted live (``log_scalar``) and printed once a second. ``--viewer rerun``
+streams to a Rerun web viewer instead; ``--viewer null`` runs without drawing (for a quick check).
+
+Recorded (``--record out.mp4`` or ``.gif``): the rollout is :func:`hopnewton.eval.evaluate.evaluate` with
+``--record`` (a fixed command, ``--duration`` seconds), rendered offscreen by :mod:`hopnewton.eval.render`.
+
+The policy is a checkpoint, a run directory, an exported TorchScript ``policy.pt`` or an ONNX ``policy.onnx``
+(:func:`hopnewton.eval.evaluate.resolve_policy`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hopnewton import REPO_ROOT
+from hopnewton.eval.evaluate import EvalArgs, EvalError
+from hopnewton.util.cli import ArgumentParser
+
+VIEWERS = ("gl", "rerun", "null")
+KEYS = "up/down: v_x,cmd +-0.1 m/s | right/left: z_tgt +-0.05 m | r: reset | f: camera follow | space: pause"
+VX_STEP, Z_STEP = 0.1, 0.05
+LIVE_EPISODE_S = 3600.0  # a live run has no timeouts within an hour (r resets)
+LIVE_SIZE, RECORD_SIZE = (1280, 720), (640, 360)  # window and video pixels unless --width / --height
+
+
+@dataclass
+class PlayArgs:
+    """What one ``scripts/play.py`` call does."""
+
+    checkpoint: str
+    task: str | None = None
+    num_envs: int = 1
+    device: str = "cpu"
+    viewer: str = "gl"
+    vx: float | None = None
+    z: float | None = None
+    duration_s: float | None = None
+    """Live: stop after this long (None: until the window is closed; --viewer null needs it). Recorded: the clip
+    length (default 10 s)."""
+    seed: int = 0
+    record: Path | None = None
+    fps: float = 30.0
+    width: int | None = None
+    height: int | None = None
+    overwrite: bool = False
+
+
+def parse_args(argv: list[str] | None = None) -> PlayArgs:
+    p = ArgumentParser(
+        description="Play a hopping policy in Newton's viewer and steer it, or record a video of it.",
+        epilog=f"Keys: {KEYS}. Examples: --checkpoint models/hop_forward/model_1199.pt | ... --record out/hop.mp4",
+    )
+    p.add_argument("--checkpoint", required=True, help="model_*.pt, exported policy.pt / .onnx, or a run directory")
+    p.add_argument("--task", default=None, help="task for the env config (default: the checkpoint's)")
+    p.add_argument("--num-envs", type=int, default=1, help="hoppers side by side (default 1)")
+    p.add_argument("--device", default="cpu", help="Warp/torch device: cpu or cuda:K")
+    p.add_argument("--viewer", choices=VIEWERS, default="gl", help="live viewer (default gl: a window)")
+    p.add_argument("--vx", type=float, default=None, help="initial v_x,cmd [m/s] (default 1.5, clamped into range)")
+    p.add_argument("--z", type=float, default=None, help="initial z_tgt [m] (default 0.4)")
+    p.add_argument(
+        "--duration", dest="duration_s", type=float, default=None, help="seconds (live: until closed; recorded: 10)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--record", type=Path, default=None, help="render offscreen into this .mp4 or .gif instead")
+    p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30, real time)")
+    p.add_argument("--width", type=int, default=None, help="pixels (default 1280 live, 640 recorded)")
+    p.add_argument("--height", type=int, default=None, help="pixels (default 720 live, 360 recorded)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
+    return PlayArgs(**vars(p.parse_args(argv)))  # one flag per field, the same names (--duration: duration_s)
+
+
+def _eval_args(args: PlayArgs, out: Path, **extra) -> EvalArgs:
+    return EvalArgs(
+        checkpoint=args.checkpoint,
+        task=args.task,
+        vx=args.vx,
+        z=args.z,
+        num_envs=args.num_envs,
+        seed=args.seed,
+        device=args.device,
+        out=out,
+        figures=False,
+        progress=False,
+        **extra,
+    )
+
+
+def record(args: PlayArgs) -> tuple[dict, Path]:
+    """The recorded mode: evaluate's rollout with ``--record``; returns its metrics and the folder of its
+    metrics.json (a new ``out/play/<time>/``)."""
+    from hopnewton.eval import evaluate as ev
+    from hopnewton.util.outputs import fresh_dir
+
+    out = fresh_dir(REPO_ROOT / "out" / "play")
+    duration = 10.0 if args.duration_s is None else args.duration_s
+    size = (args.width or RECORD_SIZE[0], args.height or RECORD_SIZE[1])
+    eargs = _eval_args(
+        args,
+        out,
+        duration_s=duration,
+        record=args.record,
+        record_fps=args.fps,
+        record_size=size,
+        overwrite=args.overwrite,
+    )
+    return ev.evaluate(eargs), out
+
+
+def make_viewer(args: PlayArgs, num_frames: int | None):
+    """The live viewer; RenderError (one line) when its package or display is missing."""
+    import newton
+
+    from hopnewton.eval.render import RenderError, open_viewer
+
+    if args.viewer == "gl":
+        return open_viewer(args.width or LIVE_SIZE[0], args.height or LIVE_SIZE[1], headless=False)
+    if args.viewer == "rerun":
+        try:
+            return newton.viewer.ViewerRerun()
+        except ImportError:
+            raise RenderError("--viewer rerun needs the Rerun SDK: pip install rerun-sdk") from None
+    return newton.viewer.ViewerNull(num_frames=num_frames)
+
+
+class KeyEdges:
+    """Key presses as events (``is_key_down`` is a level: one press would repeat every frame)."""
+
+    def __init__(self, viewer):
+        self.viewer, self.down = viewer, set()
+
+    def pressed(self, key: str) -> bool:
+        now = bool(self.viewer.is_key_down(key))
+        was = key in self.down
+        (self.down.add if now else self.down.discard)(key)
+        return now and not was
+
+
+def live(args: PlayArgs) -> dict:
+    """Step the env in the viewer until it closes (or ``duration_s``); returns what env 0 did."""
+    import torch
+
+    from hopnewton.eval import evaluate as ev
+    from hopnewton.eval.render import follow_camera
+
+    if args.viewer == "null" and args.duration_s is None:
+        raise EvalError("--viewer null needs --duration")
+    eargs = _eval_args(args, REPO_ROOT / "out" / "play", duration_s=args.duration_s or LIVE_EPISODE_S)
+    ev.check_args(eargs)
+    source = ev.resolve_policy(args.checkpoint, args.task)
+    vx_range = source.vx_range or (-math.inf, math.inf)
+    z_range = source.z_range or (0.0, math.inf)
+    vx = ev._default_command(args.vx, ev.DEFAULT_VX, source.vx_range)
+    z = ev._default_command(args.z, ev.DEFAULT_Z, source.z_range)
+    ev.check_command("--vx", vx, source.vx_range, source, False)
+    ev.check_command("--z", z, source.z_range, source, False)
+    torch.manual_seed(args.seed)
+    env_vx = source.vx_range or (vx, vx)
+    env_cfg = ev.build_env_config(source, eargs, args.num_envs, env_vx, source.z_range or (z, z))
+    dt = env_cfg.sim.control_dt_s
+    max_steps = None if args.duration_s is None else ev.control_steps(args.duration_s, dt)
+    env = ev.make_env(env_cfg, eargs)
+    policy = ev.make_policy(source, env)
+    viewer = make_viewer(args, max_steps)
+    keys = KeyEdges(viewer) if args.viewer == "gl" else None
+    commands = ev.PinnedCommands(env, vx, z)
+    print(f"[hopnewton] playing {source.label} on {args.viewer}: {KEYS}", flush=True)
+    s = env.sim
+    viewer.set_model(s.model)
+    if args.num_envs > 1:
+        viewer.set_world_offsets((0.0, 1.0, 0.0))
+    obs = commands.policy_obs(env.get_observations())
+    follow, k, t_wall, power_sum = True, 0, time.time(), 0.0
+    try:
+        while viewer.is_running() and (max_steps is None or k < max_steps):
+            if keys is not None:
+                follow = follow ^ keys.pressed("f")
+                changed = _steer(keys, commands, vx_range, z_range)
+                if keys.pressed("r"):
+                    env.episode_length_buf = torch.full_like(env.episode_length_buf, env.max_episode_length - 1)
+                    changed = True
+            else:
+                changed = False
+            if not viewer.is_paused():
+                throttle = policy.act(obs)
+                obs_td, _, dones, _ = env.step(2.0 * throttle - 1.0)
+                done = dones.bool()
+                if bool(done.any()):
+                    policy.reset(done)
+                    changed = True
+                if changed:
+                    commands.pin()
+                obs = commands.policy_obs(obs_td)
+                k += 1
+            pos, vel = s.pos_w.numpy()[0], s.lin_vel_w.numpy()[0]
+            power = float(env.p_elec_mean.numpy()[0].sum())
+            power_sum += power
+            if follow and args.viewer == "gl":
+                follow_camera(viewer, pos)
+            viewer.begin_frame(k * dt)
+            viewer.log_state(s.state)
+            for name, value in (("v_x,cmd", commands.vx[0]), ("v_x", vel[0]), ("z_tgt", commands.z[0]), ("z", pos[2])):
+                viewer.log_scalar(name, float(value))
+            viewer.log_scalar("power [W]", power)
+            viewer.end_frame()
+            if k % int(round(1.0 / dt)) == 0 and not viewer.is_paused():
+                print(
+                    f"t {k * dt:6.1f} s | v_x,cmd {commands.vx[0]:.2f} m/s, v_x {vel[0]:.2f} m/s | z_tgt "
+                    f"{commands.z[0]:.2f} m, z {pos[2]:.2f} m | power {power:.1f} W",
+                    flush=True,
+                )
+            if args.viewer == "gl":  # real time: one control step per dt of wall-clock
+                t_wall += dt
+                time.sleep(max(0.0, t_wall - time.time()))
+    finally:
+        viewer.close()
+    return {"steps": k, "mean_power_w": power_sum / max(k, 1)}
+
+
+def _steer(keys: KeyEdges, commands, vx_range, z_range) -> bool:
+    """Apply the arrow keys to every env's commands, inside the training ranges; True when they changed."""
+    dvx = VX_STEP * (keys.pressed("up") - keys.pressed("down"))
+    dz = Z_STEP * (keys.pressed("right") - keys.pressed("left"))
+    if not (dvx or dz):
+        return False
+    commands.vx[:] = np.clip(commands.vx + dvx, *vx_range)
+    commands.z[:] = np.clip(commands.z + dz, *z_range)
+    print(f"[hopnewton] command: v_x,cmd {commands.vx[0]:.2f} m/s, z_tgt {commands.z[0]:.2f} m", flush=True)
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hopnewton import quiet_warp
+    from hopnewton.eval.render import RenderError
+    from hopnewton.physics.asset import AssetError
+    from hopnewton.util.cli import run_cli
+    from hopnewton.util.outputs import OutputError
+
+    def body():
+        args = parse_args(argv)
+        for name, v in (("--width", args.width), ("--height", args.height)):
+            if v is not None and not 16 <= v <= 8192:
+                raise EvalError(f"{name} must be in [16, 8192], got {v}")
+        quiet_warp()
+        if args.record is not None:
+            from hopnewton.eval.evaluate import summary_line
+
+            m, out = record(args)
+            v = m["video"]
+            print(f"[hopnewton] {m['policy']['label']}: {summary_line(m)}")
+            print(f"[hopnewton] wrote {v['path']}: {v['frames']} frames at {v['fps']:g} fps; metrics in {out}")
+        else:
+            done = live(args)
+            print(f"[hopnewton] {done['steps']} steps, mean power of env 0 {done['mean_power_w']:.2f} W")
+
+    return run_cli(body, (EvalError, AssetError, OutputError, RenderError))

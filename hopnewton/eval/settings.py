@@ -1,0 +1,254 @@
+"""``scripts/evaluate.py``'s options: ``EvalArgs`` (one field per flag, and every default), the parser and the
+checks that need no policy. ``hopnewton.eval.evaluate`` re-exports them."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hopnewton import REPO_ROOT
+from hopnewton.eval.grid import GRID_HEIGHTS, GRID_SPEEDS
+from hopnewton.eval.policies import BUILTIN_POLICIES
+from hopnewton.eval.rollout import BODY_Q_BYTES_PER_ENV_STEP, RECORD_BYTES_PER_ENV_STEP, EvalError
+from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.outputs import fresh_dir
+
+DEFAULT_VX = 1.5  # the paper's Fig. 3 / Fig. 4 command
+
+
+DEFAULT_Z = 0.4
+
+
+SWEEP_SPEEDS = (0.5, 1.0, 1.5, 2.0)
+
+
+DEFAULT_STEP_TIME = 3.0  # [s] of --step
+
+
+@dataclass
+class EvalArgs:
+    """What one ``scripts/evaluate.py`` call does (the CLI flags, one field each)."""
+
+    checkpoint: str | None = None
+    """model_*.pt, exported policy.pt, or a run directory."""
+    policy: str | None = None
+    """Built-in baseline instead of a checkpoint: zero (passive) or hover."""
+    task: str | None = None
+    """Task whose env config is used; default: the checkpoint's, or hop_forward for the baselines."""
+    vx: float | None = None
+    """Commanded forward speed [m/s]; default 1.5 (clamped into the policy's training range)."""
+    z: float | None = None
+    """Target apex height [m]; default 0.4 (clamped into the training range)."""
+    num_envs: int = 10
+    """Parallel trials (different initial states)."""
+    duration_s: float = 10.0
+    """Rollout length [s]."""
+    seed: int = 0
+    device: str = "cpu"
+    mass_scale: float | None = None
+    """Body mass (and inertia) scale of every env; None keeps 1 (or the randomized values)."""
+    restitution: float | None = None
+    """Nominal foot-ground restitution e in [0, 1), mapped to a contact damping ratio by restitution_to_dampratio."""
+    contact_dampratio: float | None = None
+    """MuJoCo contact damping ratio of the foot (1 = plastic impact, lower = bouncier); excludes --restitution."""
+    randomize: bool = False
+    """Keep the task's domain randomization (mass, contact damping, motor gains)."""
+    sweep: bool = False
+    """Tracking across speeds: ``trials`` envs per speed in ``sweep_speeds``, one batched run."""
+    sweep_speeds: tuple[float, ...] = SWEEP_SPEEDS
+    trials: int = 10
+    """Envs per speed in a sweep, per cell in a grid."""
+    grid: bool = False
+    """Command grid: ``trials`` envs per cell (v_x,cmd, z_tgt) of grid_speeds x grid_heights, one batched run."""
+    grid_speeds: tuple[float, ...] = GRID_SPEEDS
+    grid_heights: tuple[float, ...] = GRID_HEIGHTS
+    step: tuple[float, float] | None = None
+    """(V0, V1): every env is commanded V0 until ``step_time_s``, then V1 [m/s] (z at ``z``)."""
+    step_time_s: float = DEFAULT_STEP_TIME
+    """Time of the command step [s], in (0, duration)."""
+    compare: list[str] = field(default_factory=list)
+    """Policies or metrics.json files to compare; the first is the reference."""
+    out: Path = REPO_ROOT / "out" / "eval"
+    transient_fraction: float = 0.3
+    """Leading fraction of the duration left out of the steady-state metrics."""
+    allow_out_of_range: bool = False
+    """Run commands outside the policy's training range (with a warning) instead of refusing."""
+    figures: bool = True
+    progress: bool = True
+    overwrite: bool = False
+    """Write into a non-empty ``out`` (replacing files of the same name); without it such a folder is refused."""
+    record: Path | None = None
+    """Also write a video (.mp4 or .gif) of env ``record_env`` of the rollout (hopnewton/eval/render.py)."""
+    record_fps: float = 30.0
+    record_env: int = 0
+    record_size: tuple[int, int] = (640, 360)
+    """Video width and height [pixels]."""
+
+
+def parse_args(argv: list[str] | None = None) -> EvalArgs:
+    """The command line as ``EvalArgs``: every default is the dataclass's; the parser fills only what was given."""
+    d = EvalArgs
+    p = ArgumentParser(
+        description="Evaluate a hopping policy or baseline: metrics.json and the paper's figures.",
+        epilog="Examples: --checkpoint logs/hop_forward/RUN/model_300.pt --vx 1.5 --z 0.4 | --policy hover "
+        "| --checkpoint RUN --sweep | --compare RUN_A/model_300.pt RUN_B/model_300.pt hover",
+        argument_default=argparse.SUPPRESS,
+    )
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--checkpoint", help="model_*.pt, exported policy.pt, or a run directory")
+    src.add_argument("--policy", choices=BUILTIN_POLICIES, help="built-in baseline: zero (passive) or hover")
+    src.add_argument("--compare", nargs="+", metavar="X", help="checkpoints, zero/hover or metrics.json")
+    p.add_argument("--task", help="task for the env config (default: the checkpoint's, else hop_forward)")
+    p.add_argument("--vx", type=float, help=f"commanded forward speed [m/s] (default {DEFAULT_VX})")
+    p.add_argument("--z", type=float, help=f"target apex height [m] (default {DEFAULT_Z})")
+    p.add_argument("--num-envs", type=int, help=f"parallel trials (default {d.num_envs})")
+    p.add_argument("--duration", dest="duration_s", type=float, help=f"rollout length [s] (default {d.duration_s:g})")
+    p.add_argument("--seed", type=int, help=f"default {d.seed}")
+    p.add_argument("--device", help=f"Warp/torch device: cpu or cuda:K (default {d.device})")
+    p.add_argument("--mass-scale", type=float, help="body mass scale of every env (default 1)")
+    phys = p.add_mutually_exclusive_group()
+    phys.add_argument("--restitution", type=float, help="nominal foot restitution e in [0, 1) (default 0: plastic)")
+    phys.add_argument("--contact-dampratio", type=float, help="foot contact damping ratio (default 1)")
+    p.add_argument("--randomize", action="store_true", help="keep the task's domain randomization")
+    p.add_argument("--sweep", action="store_true", help="tracking across speeds (--trials envs per speed)")
+    p.add_argument("--sweep-speeds", type=float, nargs="+", metavar="V", help=f"default {SWEEP_SPEEDS}")
+    p.add_argument("--trials", type=int, help=f"envs per speed (--sweep) or per cell (--grid) (default {d.trials})")
+    p.add_argument("--grid", action="store_true", help="command grid: --trials envs per (v_x,cmd, z_tgt) cell")
+    p.add_argument("--grid-speeds", type=float, nargs="+", metavar="V", help=f"grid v_x,cmd (default {GRID_SPEEDS})")
+    p.add_argument("--grid-heights", type=float, nargs="+", metavar="Z", help=f"grid z_tgt (default {GRID_HEIGHTS})")
+    p.add_argument(
+        "--step", type=float, nargs=2, metavar=("V0", "V1"), help="command step V0 -> V1 [m/s] at --step-time"
+    )
+    p.add_argument(
+        "--step-time",
+        dest="step_time_s",
+        type=float,
+        help=f"time of the command step [s] (default {DEFAULT_STEP_TIME})",
+    )
+    p.add_argument(
+        "--transient-fraction", type=float, help=f"discarded leading fraction (default {d.transient_fraction})"
+    )
+    p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
+    p.add_argument("--out", type=Path, help="output directory (default: a new out/eval/<YYYY-mm-dd_HH-MM-SS>/)")
+    p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
+    p.add_argument(
+        "--no-figures", dest="figures", action="store_false", help="write metrics.json and trajectory.npz only"
+    )
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar on stderr")
+    p.add_argument("--record", type=Path, help="also write a video (.mp4 or .gif) of one env")
+    p.add_argument("--record-fps", type=float, help=f"video frame rate (default {d.record_fps:g}, real time)")
+    p.add_argument("--record-env", type=int, help=f"which env the video shows (default {d.record_env})")
+    given = vars(p.parse_args(argv))
+    if not {"checkpoint", "policy", "compare"} & given.keys():
+        p.error("one of --checkpoint, --policy or --compare is required")
+    for flag, key, needs in (
+        ("--grid-speeds", "grid_speeds", "grid"),
+        ("--grid-heights", "grid_heights", "grid"),
+        ("--step-time", "step_time_s", "step"),
+    ):
+        if key in given and not given.get(needs):
+            raise EvalError(f"{flag} needs --{needs}")
+    for key in ("sweep_speeds", "grid_speeds", "grid_heights", "step"):  # the dataclass keeps tuples
+        if key in given:
+            given[key] = tuple(given[key])
+    given.setdefault("out", fresh_dir(REPO_ROOT / "out" / "eval"))
+    return EvalArgs(**given)
+
+
+def check_args(args: EvalArgs) -> None:
+    """Range checks that need no policy; raises EvalError."""
+    if args.num_envs <= 0 or args.trials <= 0:
+        raise EvalError("--num-envs and --trials must be positive")
+    if not (math.isfinite(args.duration_s) and args.duration_s > 0):
+        raise EvalError(f"--duration must be positive, got {args.duration_s}")
+    if not 0 <= args.seed < 2**31:
+        raise EvalError(f"--seed must be in [0, 2^31), got {args.seed}")
+    if not 0.0 <= args.transient_fraction < 1.0:
+        raise EvalError(f"--transient-fraction must be in [0, 1), got {args.transient_fraction}")
+    if args.mass_scale is not None and not (math.isfinite(args.mass_scale) and args.mass_scale > 0):
+        raise EvalError(f"--mass-scale must be positive, got {args.mass_scale}")
+    if args.restitution is not None and not 0.0 <= args.restitution < 1.0:
+        raise EvalError(f"--restitution must be in [0, 1), got {args.restitution}")
+    if args.contact_dampratio is not None and not (
+        math.isfinite(args.contact_dampratio) and args.contact_dampratio > 0
+    ):
+        raise EvalError(f"--contact-dampratio must be positive, got {args.contact_dampratio}")
+    for name, v in (("--vx", args.vx), ("--z", args.z)):
+        if v is not None and not math.isfinite(v):
+            raise EvalError(f"{name} must be a finite number, got {v}")
+    if args.sweep and not args.sweep_speeds:
+        raise EvalError("--sweep-speeds needs at least one speed")
+    modes = {"--sweep": args.sweep, "--grid": args.grid, "--step": args.step is not None, "--compare": args.compare}
+    modes = [name for name, on in modes.items() if on]
+    if len(modes) > 1:
+        raise EvalError(f"{' and '.join(modes)} cannot be combined: pick one")
+    if args.grid:
+        if args.vx is not None or args.z is not None:
+            raise EvalError("--vx and --z do not apply to --grid; set the cells with --grid-speeds and --grid-heights")
+        for name, values in (("--grid-speeds", args.grid_speeds), ("--grid-heights", args.grid_heights)):
+            if not values:
+                raise EvalError(f"{name} needs at least one value")
+            if not all(math.isfinite(v) for v in values):
+                raise EvalError(f"{name} must be finite numbers, got {' '.join(f'{v:g}' for v in values)}")
+            if len(set(values)) != len(values):
+                raise EvalError(f"{name} has a value twice: {' '.join(f'{v:g}' for v in values)}")
+    if args.step is not None:
+        if args.vx is not None:
+            raise EvalError("--vx does not apply to --step; its commands are V0 and V1")
+        if len(args.step) != 2 or not all(math.isfinite(v) for v in args.step):
+            raise EvalError(f"--step needs two finite speeds V0 V1, got {' '.join(f'{v:g}' for v in args.step)}")
+        if not (math.isfinite(args.step_time_s) and 0.0 < args.step_time_s < args.duration_s):
+            raise EvalError(f"--step-time must be in (0, --duration {args.duration_s:g}), got {args.step_time_s:g}")
+    if args.record is not None:
+        from hopnewton.eval.render import RenderError, check_video_path
+        from hopnewton.physics.sim import SimConfig
+        from hopnewton.util.outputs import OutputError
+
+        if args.compare:
+            raise EvalError("--record does not apply to --compare")
+        if not (math.isfinite(args.record_fps) and 0 < args.record_fps <= 1.0 / SimConfig().control_dt_s):
+            raise EvalError(f"--record-fps must be in (0, {1.0 / SimConfig().control_dt_s:g}], the control rate")
+        if not 0 <= args.record_env < planned_num_envs(args):
+            raise EvalError(f"--record-env must be in [0, {planned_num_envs(args)}), got {args.record_env}")
+        try:
+            check_video_path(args.record, args.overwrite)
+        except (RenderError, OutputError) as exc:
+            raise EvalError(str(exc)) from None
+    check_size(planned_num_envs(args), 0, args.device, label=size_label(args))  # the env alone, before any array
+
+
+def planned_num_envs(args: EvalArgs) -> int:
+    """Envs of the rollout: ``num_envs``, or ``trials`` per speed (--sweep) or per cell (--grid)."""
+    if args.sweep:
+        return args.trials * len(args.sweep_speeds)
+    if args.grid:
+        return args.trials * len(args.grid_speeds) * len(args.grid_heights)
+    return args.num_envs
+
+
+def size_label(args: EvalArgs) -> str:
+    return "--trials x speeds =" if args.sweep else "--trials x cells =" if args.grid else "--num-envs"
+
+
+def control_steps(duration_s: float, control_dt_s: float) -> int:
+    """Control steps of a ``duration_s`` rollout; EvalError if that is not even one step."""
+    num_steps = int(round(duration_s / control_dt_s))
+    if num_steps < 1:
+        raise EvalError(f"--duration {duration_s:g} s is shorter than one control step ({control_dt_s:g} s)")
+    return num_steps
+
+
+def check_size(
+    num_envs: int, num_steps: int, device: str, record_body_q: bool = False, label: str = "--num-envs"
+) -> None:
+    """EvalError (one line) if the env and the host recording of its ``num_steps`` steps do not fit this machine."""
+    from hopnewton.util.limits import ResourceError, check_num_envs
+
+    per_step = RECORD_BYTES_PER_ENV_STEP + (BODY_Q_BYTES_PER_ENV_STEP if record_body_q else 0)
+    try:
+        record = num_envs * (num_steps + 1) * per_step if num_steps else 0
+        check_num_envs(num_envs, device, host_bytes=record, label=label)
+    except ResourceError as exc:
+        raise EvalError(f"{exc}; the recording of {num_steps} steps included" if num_steps else str(exc)) from None

@@ -1,0 +1,331 @@
+"""Training entry point behind ``scripts/train.py``: config, run directory, rsl-rl runner, export.
+
+Run directory ``logs/<task>/<YYYY-mm-dd_HH-MM-SS>_<run>/``: TensorBoard events, ``config.json``,
+``model_<it>.pt`` checkpoints, and at the end ``exported/policy.pt`` (TorchScript) and
+``exported/policy.onnx``, both mapping the 18-D observation straight to throttles in [0, 1].
+
+Multi-GPU: under ``torchrun --nproc_per_node=N`` each rank builds its env on ``cuda:LOCAL_RANK``
+with seed ``seed + RANK``; rsl-rl averages gradients over NCCL and only rank 0 logs and saves.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import json
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+from hopnewton import REPO_ROOT, quiet_warp
+from hopnewton.rl.resume import continuation, whole_record
+from hopnewton.rl.run_config import to_jsonable
+from hopnewton.rl.train_args import (  # noqa: F401 (re-exported: hopnewton.rl.train.build_configs, ...)
+    TrainArgs,
+    TrainError,
+    build_configs,
+    check_checkpoint,
+    check_log_root,
+    check_ppo,
+    check_size,
+    default_device,
+    default_init,
+    final_checkpoint,
+    make_log_dir,
+    max_iterations,
+    paper_reward,
+    parse_args,
+)
+from hopnewton.util.cli import first_line
+
+
+def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
+    """TorchScript and ONNX policies: observation (.., 18) -> throttle (.., 4) in [0, 1]."""
+    import torch
+
+    from hopnewton.rl.export import ThrottlePolicy, policy_metadata
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    actor = runner.alg.get_policy()
+    meta = policy_metadata(task, env_cfg)
+    jit_module = ThrottlePolicy(actor.as_jit()).to("cpu").eval()
+    scripted = torch.jit.script(jit_module)
+    jit_path = out_dir / "policy.pt"
+    scripted.save(str(jit_path), _extra_files={"metadata.json": json.dumps(meta)})
+    onnx_module = ThrottlePolicy(actor.as_onnx(verbose=False)).to("cpu").eval()
+    onnx_path = out_dir / "policy.onnx"
+    with contextlib.redirect_stdout(io.StringIO()):
+        torch.onnx.export(
+            onnx_module,
+            (torch.zeros(1, meta["obs_dim"]),),
+            str(onnx_path),
+            input_names=["obs"],
+            output_names=["throttle"],
+            dynamic_axes={"obs": {0: "batch"}, "throttle": {0: "batch"}},
+            opset_version=18,
+            dynamo=False,
+        )
+    (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2))
+    return {"jit": jit_path, "onnx": onnx_path}
+
+
+def git_commit() -> str:
+    """$HOPNEWTON_COMMIT when set, else HEAD of the checkout (with ``-dirty`` for uncommitted changes), else unknown.
+    A GPU host gets a copy of the working tree whose .git (if any) is not this checkout's: the caller names the
+    commit in the variable (seen: the copy's own .git reported the session's first commit)."""
+    if os.environ.get("HOPNEWTON_COMMIT"):
+        return os.environ["HOPNEWTON_COMMIT"]
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        return head + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def world_size() -> int:
+    return int(os.environ.get("WORLD_SIZE", "1"))
+
+
+def device_name(device: str) -> str:
+    import torch
+
+    if device.startswith("cuda"):
+        return torch.cuda.get_device_name(torch.device(device))
+    return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+
+
+def run_record(
+    args: TrainArgs, env_cfg, ppo_cfg, iterations: int, wall_s: float, budget: int, start: int, stopped: bool
+) -> dict:
+    """What made a run: the command, seed, commit, device, wall-clock, env-steps, budget and library versions.
+    ``iterations`` is how many this run did (of ``budget``, from iteration ``start``); ``stopped``: the time limit
+    ended it early."""
+    import importlib.metadata as md
+    import shlex
+
+    versions = {}
+    for pkg in ("warp-lang", "newton", "mujoco-warp", "torch", "rsl-rl-lib"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "command": shlex.join(["python", "scripts/train.py", *args.argv]),
+        "task": args.task,
+        "seed": ppo_cfg["seed"],
+        "commit": git_commit(),
+        "device": env_cfg.device,
+        "device_name": device_name(env_cfg.device),
+        "num_envs": env_cfg.num_envs,
+        "world_size": world_size(),
+        "max_iterations": budget,
+        "start_iteration": start,
+        "iterations": iterations,
+        "stopped_by_time_limit": stopped,
+        "env_steps": iterations * env_cfg.num_envs * ppo_cfg["num_steps_per_env"] * world_size(),
+        "wall_clock_s": round(wall_s, 1),
+        "finished": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "versions": versions,
+    }
+
+
+def cpu_threads(environ=os.environ, cpu_count=os.cpu_count, loadavg=os.getloadavg) -> int | None:
+    """torch's thread count for a CPU training: None (torch's own choice) when OMP_NUM_THREADS is set, else the cores
+    that the last minute's load leaves free, at least one. Two trainings started side by side then take one core
+    each instead of both taking every core (issue 28 measured the README's command started beside other work, with
+    torch's own thread count, at 114 env-steps/s on 2 cores, against 3,300 alone)."""
+    if environ.get("OMP_NUM_THREADS"):
+        return None
+    cores = cpu_count() or 1
+    try:
+        busy = loadavg()[0]
+    except OSError:
+        busy = 0.0
+    return max(1, min(cores, int(cores - busy + 0.5)))
+
+
+def train(args: TrainArgs) -> Path | None:
+    """One training run. Everything that can be checked is checked before the run directory is made."""
+    env_cfg, ppo_cfg = build_configs(args)
+    iterations = max_iterations(args, env_cfg.device)
+    check_size(env_cfg.num_envs, env_cfg.device, ppo_cfg["num_steps_per_env"])
+    check_log_root(args.log_root)
+    start = 0
+    if args.resume:  # rsl-rl stores the index of the last finished iteration: the run continues after it
+        start = int(check_checkpoint(args.resume).get("iter", -1)) + 1
+        if start >= iterations:
+            raise TrainError(
+                f"{args.resume} has done {start} of the training's {iterations} iterations: nothing left to "
+                "continue (--max-iterations counts the whole training)"
+            )
+    init_from = default_init(args, env_cfg.device)
+    if init_from:
+        check_checkpoint(init_from)
+    from hopnewton.physics.asset import read_asset
+
+    read_asset(env_cfg.sim.asset)  # a missing or malformed USD fails here, before anything is written
+    import torch
+
+    quiet_warp()
+    from rsl_rl.runners import OnPolicyRunner
+
+    from hopnewton.env.env import HopEnv
+
+    threads = cpu_threads() if env_cfg.device == "cpu" else None
+    if threads is not None:
+        torch.set_num_threads(threads)
+    t_start = time.time()
+    torch.manual_seed(ppo_cfg["seed"])
+    rank = int(os.environ.get("RANK", "0"))
+    env = HopEnv(env_cfg)
+    weights = args.resume or init_from
+    if weights and world_size() == 1:  # a checkpoint of another shape fails here, before the run dir exists
+        with contextlib.redirect_stdout(io.StringIO()):
+            # a copy: the runner writes keys into its cfg (multi_gpu), which config.json must not record
+            probe = OnPolicyRunner(env, copy.deepcopy(ppo_cfg), None, device=env_cfg.device)
+        load_checkpoint(probe, weights, env_cfg.device)
+    config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
+    config["init_from"] = portable_path(init_from) if init_from else None
+    config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
+    config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
+    config = json.loads(json.dumps(config))
+    cont = continuation(args.resume, start, config, env_cfg) if args.resume else None
+    log_dir = None
+    if rank == 0:
+        log_dir = make_log_dir(args.log_root, args.task, args.run_name)
+        (log_dir / "config.json").write_text(json.dumps(config, indent=2))
+    from hopnewton.rl.runner import HopRunner, TimeUp
+
+    progress = {"total_iterations": iterations - start, "time_limit_s": args.time_limit_s, "start": start}
+    if cont is not None:
+        progress["prior_rows"] = cont.rows
+    runner = HopRunner(env, ppo_cfg, str(log_dir) if log_dir else None, env_cfg.device, progress)
+    if args.resume:
+        load_checkpoint(runner, args.resume, env_cfg.device)
+        runner.current_learning_iteration = start
+    if init_from:
+        load_checkpoint(runner, init_from, env_cfg.device, weights_only=True)
+    if log_dir:
+        threads_text = f" ({torch.get_num_threads()} torch threads)" if env_cfg.device == "cpu" else ""
+        print(
+            f"[hopnewton] task {args.task} | {env_cfg.num_envs} envs on {env_cfg.device}{threads_text} | {iterations} "
+            f"iterations | logs {log_dir}",
+            flush=True,
+        )
+        if init_from and not args.init_from:
+            print(
+                f"[hopnewton] starting from the committed policy {portable_path(init_from)} (the CPU default: a "
+                "2-core CPU does not learn to hop from scratch in minutes); --from-scratch starts from random weights",
+                flush=True,
+            )
+    printer = runner.logger
+    stopped = False
+    try:
+        runner.learn(num_learning_iterations=iterations - start)
+    except TimeUp:
+        stopped = True
+        if log_dir:
+            runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
+            runner.logger.stop_logging_writer()
+    if log_dir:
+        paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
+        printer.write_csv(log_dir / "progress.csv")
+        record = run_record(args, env_cfg, ppo_cfg, printer.done, time.time() - t_start, iterations, start, stopped)
+        record = whole_record(record, cont)
+        (log_dir / "record.json").write_text(json.dumps(record, indent=2))
+        print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
+        if args.final_eval:
+            try:
+                final_summary(log_dir, args.task, env_cfg)
+            except Exception as exc:  # the run is saved and exported; a failed look at it must not hide that
+                print(f"[hopnewton] the final evaluation failed ({first_line(exc)})", flush=True)
+    return log_dir
+
+
+def load_checkpoint(runner, path: str, device: str, weights_only: bool = False) -> None:
+    """``runner.load`` (everything, or with ``weights_only`` the actor and critic) or TrainError when the
+    checkpoint does not fit this task's networks."""
+    load_cfg = {"actor": True, "critic": True} if weights_only else None
+    try:
+        runner.load(path, load_cfg=load_cfg, map_location=device)
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise TrainError(f"checkpoint {path} does not fit this task's networks: {first_line(exc)}") from None
+
+
+def portable_path(path) -> str:
+    """``path`` relative to the project when it lies inside it (so another clone uses its own asset)."""
+    from hopnewton import DATA_ROOT
+
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(DATA_ROOT))
+    except ValueError:
+        return str(p)
+
+
+# The short evaluation at the end of every run: envs and seconds (the command: 1 m/s and 0.4 m, clamped into the
+# task's ranges), and the hop rate from which a policy counts as hopping.
+FINAL_EVAL_ENVS, FINAL_EVAL_S = 4, 5.0
+MIN_HOP_HZ = 1.0
+
+
+def final_summary(log_dir: Path, task: str, env_cfg) -> dict:
+    """Evaluate the run's final policy briefly (FINAL_EVAL_ENVS envs x FINAL_EVAL_S s on the training device) and
+    print one line: power, v_x against the command, apex error, hops per second, falls, whether it hops; then
+    the commands to evaluate and export it."""
+    from hopnewton.eval import evaluate
+
+    vx = min(max(1.0, env_cfg.vx_cmd_range[0]), env_cfg.vx_cmd_range[1])
+    z = min(max(0.4, env_cfg.z_tgt_range[0]), env_cfg.z_tgt_range[1])
+    ckpt = final_checkpoint(log_dir)
+    out = log_dir / "final_eval"
+    argv = ["--checkpoint", str(ckpt), "--vx", f"{vx:g}", "--z", f"{z:g}", "--num-envs", str(FINAL_EVAL_ENVS)]
+    argv += ["--duration", f"{FINAL_EVAL_S:g}", "--device", env_cfg.device, "--no-figures", "--no-progress"]
+    with contextlib.redirect_stdout(io.StringIO()):
+        metrics = evaluate.evaluate(evaluate.parse_args([*argv, "--out", str(out)]))
+    metrics.pop("_trajectory", None)
+    (out / "trajectory.npz").unlink(missing_ok=True)
+
+    def mean(key):
+        return metrics[key]["mean"]
+
+    def fmt(v, f):
+        return "-" if v is None else format(v, f)
+
+    falls = int(sum(metrics["falls"]["per_env"]))
+    hz = mean("hop_frequency_hz") or 0.0
+    hops = hz >= MIN_HOP_HZ and falls == 0
+    print(
+        f"[hopnewton] final policy, {FINAL_EVAL_ENVS} envs x {FINAL_EVAL_S:g} s at v_x,cmd {vx:g} m/s, z_tgt {z:g} m: "
+        f"power {fmt(mean('mean_power_w'), '.2f')} W | v_x {fmt(mean('vx_mean'), '.2f')} m/s (cmd {vx:g}) | "
+        f"apex error {fmt(mean('apex_height_error'), '.3f')} m | {hz:.2f} hops/s | falls {falls} | "
+        + ("it hops" if hops else f"it does NOT hop (needs >= {MIN_HOP_HZ:g} hops/s and no falls)"),
+        flush=True,
+    )
+    print(
+        f"[hopnewton] evaluate: python scripts/evaluate.py --checkpoint {ckpt} --vx {vx:g} --z {z:g} --num-envs 16"
+        + ("" if env_cfg.device == "cpu" else f" --device {env_cfg.device}")
+        + "\n"
+        f"[hopnewton] USD:      python scripts/export_usd.py --checkpoint {ckpt} --out {log_dir / 'hop.usda'}\n"
+        f"[hopnewton] export:   {log_dir / 'exported'} (TorchScript, ONNX); python scripts/export_policy.py {ckpt}",
+        flush=True,
+    )
+    return {"hops": hops, "metrics": metrics}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hopnewton.physics.asset import AssetError
+    from hopnewton.util.cli import run_cli
+
+    return run_cli(lambda: train(parse_args(argv)), (TrainError, AssetError))

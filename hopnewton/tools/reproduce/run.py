@@ -1,0 +1,374 @@
+"""The results section in one command: ``python scripts/reproduce.py`` (behind it: this module).
+
+1. **Train** every task of ``tasks.TASKS`` side by side, one worker process each, on one device: each runs
+   ``scripts/train.py --task TASK`` with the task's defaults and nothing else (``--quick``: 4 envs, 1 iteration
+   on the CPU), so what it trains is what the README's command trains.
+2. **Evaluate** each trained policy in its worker as soon as its training ends (``EVALUATIONS``): the headline
+   command, and for ``hop_forward`` the command grid, a command step, the speed sweep and the robustness set.
+3. **Report**: compare the headline runs (with the hover baseline), plot the target metrics against
+   wall-clock, and write ``RESULTS.md`` with its figures into ``--out`` (``hopnewton.tools.reproduce.report``).
+
+Everything lands in ``--out`` (default ``out/reproduce/<time>``) plus ``reproduce.tar.gz`` there, one archive of
+it all without the bulky trajectories. The repository itself (``docs/RESULTS.md``, ``docs/figures/results/``,
+``models/<task>/``) changes only with ``--update-repo``, and ``--quick`` refuses that flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from hopnewton import REPO_ROOT
+from hopnewton.rl.train import final_checkpoint
+from hopnewton.util.cli import ArgumentParser
+
+HEADLINE = {"hop_in_place": (0.0, 0.4)}
+"""(v_x,cmd, z_tgt) of each task's headline evaluation; every other task: the paper's 1.5 m/s and 0.4 m."""
+PAPER_HEADLINE = (1.5, 0.4)
+ROBUSTNESS = {
+    "mass_0.9": ["--mass-scale", "0.9"],
+    "mass_1.1": ["--mass-scale", "1.1"],
+    "restitution_0.3": ["--restitution", "0.3"],
+}
+"""Perturbations of the headline evaluation; the headline itself is the nominal e = 0 (a plastic foot)."""
+STEP = (0.5, 1.5, 3.0, 8.0)
+"""Command step of the paper's Fig. 3: v_x,cmd 0.5 -> 1.5 m/s at 3 s, an 8 s rollout."""
+
+
+class ReproduceError(RuntimeError):
+    """A user error or a failed stage: printed as one line, exit status 2."""
+
+
+@dataclass(frozen=True)
+class Size:
+    """How big each stage runs: the recipe's own sizes, or toy sizes for ``--quick``."""
+
+    train_args: tuple[str, ...]
+    """Extra train.py arguments (none for the recipe: the task's defaults are the recipe)."""
+    eval_envs: int
+    duration_s: float
+    trials: int
+    step: tuple[float, float, float, float]
+
+
+FULL = Size(train_args=(), eval_envs=16, duration_s=10.0, trials=16, step=STEP)
+QUICK = Size(
+    train_args=("--num-envs", "4", "--max-iterations", "1", "--from-scratch"),  # from scratch, as on a GPU
+    eval_envs=2,
+    duration_s=1.0,
+    trials=1,
+    step=(0.5, 1.5, 0.4, 1.0),
+)
+
+
+def headline(task: str) -> tuple[float, float]:
+    return HEADLINE.get(task, PAPER_HEADLINE)
+
+
+def evaluations(task: str, size: Size, checkpoint: Path) -> dict[str, list[str]]:
+    """{name: evaluate.py arguments} of one trained task (without --out and --device)."""
+    vx, z = headline(task)
+    common = ["--no-progress", "--num-envs", str(size.eval_envs), "--duration", f"{size.duration_s:g}"]
+    runs = {"headline": [*common, "--vx", f"{vx:g}", "--z", f"{z:g}"]}
+    if task == "hop_forward":
+        runs["hover"] = ["--policy", "hover", *runs["headline"]]
+        grid = ["--no-progress", "--grid", "--trials", str(size.trials), "--duration", f"{size.duration_s:g}"]
+        v0, v1, t_step, duration = size.step
+        runs["grid"] = grid
+        runs["step"] = [
+            *common[:3],
+            "--duration",
+            f"{duration:g}",
+            "--step",
+            f"{v0:g}",
+            f"{v1:g}",
+            "--step-time",
+            f"{t_step:g}",
+            "--z",
+            f"{z:g}",
+        ]
+        runs["sweep"] = ["--no-progress", "--sweep", "--trials", str(size.trials), "--z", f"{z:g}"]
+        runs["sweep"] += ["--duration", f"{size.duration_s:g}"]
+        for name, extra in ROBUSTNESS.items():
+            runs[name] = [*runs["headline"], *extra, "--no-figures"]
+    elif task == "hop_in_place":
+        grid = ["--no-progress", "--grid", "--grid-speeds", "0", "--trials", str(size.trials)]
+        runs["grid"] = [*grid, "--duration", f"{size.duration_s:g}"]
+    return {
+        name: args if "--policy" in args else ["--checkpoint", str(checkpoint), *args] for name, args in runs.items()
+    }
+
+
+# ------------------------------------------------------------------------------------------------ worker
+
+
+def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None) -> None:
+    """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``.
+    What an earlier worker finished there (the training, evaluations that succeeded) is kept, not redone."""
+    from hopnewton.eval import evaluate
+    from hopnewton.tools.reproduce.report import read_json
+
+    task_dir = out / "tasks" / task
+    task_dir.mkdir(parents=True, exist_ok=True)
+    status = read_json(task_dir / "status.json") or {"task": task, "stage": "train", "evaluations": {}}
+    if status["stage"] != "train":
+        print(f"[reproduce] {task}: trained earlier in {status['run_dir']}", flush=True)
+        run_dir = out / status["run_dir"]
+    else:
+        run_dir = None
+
+    def save():
+        (task_dir / "status.json").write_text(json.dumps(status, indent=2))
+
+    save()
+    if run_dir is None:
+        run_dir = _train(task, out, device, size, seed, time_limit_s, status)
+        save()
+        if status["stage"] == "train":
+            done, budget = status["iterations"]
+            raise ReproduceError(
+                f"{task}: the training stopped at its time limit after {done} of {budget} iterations; continue it "
+                f"with --continue --out {out}"
+            )
+    checkpoint = final_checkpoint(run_dir)
+    for name, args in evaluations(task, size, checkpoint).items():
+        if status["evaluations"].get(name, {}).get("rc") == 0:
+            continue
+        eval_out = task_dir / "eval" / name
+        if eval_out.exists():
+            shutil.rmtree(eval_out)  # a half-written evaluation of an earlier worker
+        t0 = time.time()
+        rc = evaluate.main([*args, "--device", device, "--out", str(eval_out)])
+        status["evaluations"][name] = {
+            "rc": rc,
+            "out": str(eval_out.relative_to(out)),
+            "seconds": round(time.time() - t0, 1),
+        }
+        save()
+    status["stage"] = "done"
+    save()
+    failed = [name for name, e in status["evaluations"].items() if e["rc"] != 0]
+    if failed:
+        raise ReproduceError(f"{task}: evaluation(s) {', '.join(failed)} failed (see {task_dir / 'log.txt'})")
+
+
+def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None, status: dict) -> Path:
+    from hopnewton.rl import train
+
+    # Only what places the output (and, for --quick, the toy size): device, seed and every setting are the defaults,
+    # so the run's record.json shows the README's command. A non-default device or seed is passed on as given.
+    argv = ["--task", task, "--log-root", str(out / "logs"), *size.train_args]
+    from hopnewton.rl.train import default_device
+
+    if device != default_device():
+        argv += ["--device", device]
+    if seed != 0:
+        argv += ["--seed", str(seed)]
+    if time_limit_s is not None:
+        argv += ["--time-limit-s", f"{time_limit_s:g}"]
+    if status.get("run_dir"):  # an earlier call stopped at its time limit: this one continues that training
+        argv += ["--resume", str(final_checkpoint(out / status["run_dir"]))]
+    t0 = time.time()
+    run_dir = train.train(train.parse_args(argv))
+    from hopnewton.tools.reproduce.report import read_json
+
+    record = read_json(run_dir / "record.json") or {}
+    stopped = record.get("stopped_by_time_limit", False)
+    # relative to ``out``, so that a run finished elsewhere (--continue, --report-only) still finds it
+    status.update(run_dir=str(run_dir.relative_to(out)), stage="train" if stopped else "evaluate")
+    status["iterations"] = [record.get("iterations"), record.get("max_iterations")]  # of the whole training
+    status["train_s"] = round(status.get("train_s", 0.0) + time.time() - t0, 1)
+    return run_dir
+
+
+# -------------------------------------------------------------------------------------------- the pipeline
+
+
+@dataclass
+class ReproduceArgs:
+    """``scripts/reproduce.py``'s options: each default is here, and the parser fills only what was given."""
+
+    out: Path | None = None
+    """None: a new out/reproduce/<time>/ (``parse_args`` names it)."""
+    device: str | None = None
+    """None: CUDA when available (--quick: cpu)."""
+    tasks: tuple[str, ...] = ()
+    """(): every task of tasks.TASKS."""
+    quick: bool = False
+    update_repo: bool = False
+    seed: int = 0
+    time_limit_s: float | None = None
+    report_only: bool = False
+    resume: bool = False
+    """--continue."""
+    argv: tuple[str, ...] = ()
+
+
+def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
+    import tasks
+
+    p = ArgumentParser(
+        description="Train every task side by side with its defaults, evaluate each, write RESULTS.md.",
+        argument_default=argparse.SUPPRESS,
+    )
+    p.add_argument("--out", type=Path, help="output directory (default out/reproduce/<time>)")
+    p.add_argument("--device", help="cpu or cuda:K (default: CUDA when available; --quick: cpu)")
+    p.add_argument("--tasks", nargs="+", metavar="TASK", help="default: every task")
+    p.add_argument("--quick", action="store_true", help="the same pipeline at toy size on the CPU (a smoke test)")
+    p.add_argument(
+        "--update-repo",
+        action="store_true",
+        help="also write docs/RESULTS.md, docs/figures/results/ and models/<task>/ of this checkout",
+    )
+    p.add_argument("--seed", type=int, help="default 0")
+    p.add_argument("--time-limit-s", type=float, help="a guard passed to every training (not part of the recipe)")
+    p.add_argument("--report-only", action="store_true", help="redo the report from the finished workers in --out")
+    p.add_argument(
+        "--continue",
+        dest="resume",
+        action="store_true",
+        help="finish a run in --out: keep its finished trainings and successful evaluations, do what is missing "
+        "(a training stopped by --time-limit-s continues from its last checkpoint; one that was killed starts "
+        "again)",
+    )
+    a = ReproduceArgs(**vars(p.parse_args(argv)))
+    a.tasks = tuple(a.tasks or tasks.TASKS)
+    unknown = [t for t in a.tasks if t not in tasks.TASKS]
+    if unknown:
+        raise ReproduceError(f"unknown task(s) {', '.join(unknown)}; available: {', '.join(tasks.TASKS)}")
+    if a.quick and a.update_repo:
+        raise ReproduceError(
+            "--quick results are toy-sized: they never replace the committed ones (drop --update-repo)"
+        )
+    if a.time_limit_s is not None and not (a.time_limit_s > 0 and a.time_limit_s < float("inf")):
+        raise ReproduceError(f"--time-limit-s must be a positive finite number, got {a.time_limit_s}")
+    if (a.report_only or a.resume) and a.out is None:
+        raise ReproduceError(f"{'--report-only' if a.report_only else '--continue'} needs --out (the run's directory)")
+    out = a.out or REPO_ROOT / "out" / "reproduce" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    if not (a.report_only or a.resume) and out.exists() and any(out.iterdir()):
+        raise ReproduceError(f"{out} exists and is not empty: pick another --out (or --continue it)")
+    if (a.report_only or a.resume) and not (out / "tasks").is_dir():
+        raise ReproduceError(f"{out} holds no workers of a reproduce run (no tasks/ folder)")
+    a.out, a.device = out, a.device or ("cpu" if a.quick else None)
+    a.argv = tuple(sys.argv[1:] if argv is None else argv)
+    return a
+
+
+def run_workers(args: ReproduceArgs, device: str) -> dict[str, int]:
+    """One worker process per task, all at once; returns {task: exit status}."""
+    procs = {}
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1" if device == "cpu" else "2")
+    env["PYTHONUNBUFFERED"] = "1"
+    for task in args.tasks:
+        (args.out / "tasks" / task).mkdir(parents=True, exist_ok=True)
+        log = args.out / "tasks" / task / "log.txt"
+        cmd = [sys.executable, "-m", "hopnewton.tools.reproduce.run", "--worker", task, "--out", str(args.out)]
+        cmd += ["--device", device, "--seed", str(args.seed)] + (["--quick"] if args.quick else [])
+        if args.time_limit_s is not None:
+            cmd += ["--time-limit-s", f"{args.time_limit_s:g}"]
+        procs[task] = subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=env, cwd=REPO_ROOT)
+        print(f"[reproduce] {task}: worker started, log {log}", flush=True)
+    codes = {}
+    for task, proc in procs.items():
+        codes[task] = proc.wait()
+        print(f"[reproduce] {task}: worker exited with {codes[task]}", flush=True)
+    return codes
+
+
+def archive(out: Path) -> Path:
+    """``out/reproduce.tar.gz``: everything in ``out`` but the trajectories, TensorBoard events and intermediate
+    checkpoints."""
+    path = out / "reproduce.tar.gz"
+    finals = {final_checkpoint(d) for d in (out / "logs").glob("*/*") if any(d.glob("model_*.pt"))}
+
+    def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
+        p = Path(info.name)
+        if p.name == "trajectory.npz" or p.name == path.name or p.parent.name == "git":
+            return None
+        if p.name.startswith("events.out.tfevents"):  # TensorBoard's copy of progress.csv, stays in OUT/logs
+            return None
+        if p.suffix == ".pt" and p.name.startswith("model_") and out.parent / p not in finals:
+            return None
+        return info
+
+    with tarfile.open(path, "w:gz") as tar:
+        tar.add(out, arcname=out.name, filter=keep)
+    return path
+
+
+def reproduce(args: ReproduceArgs) -> Path:
+    from hopnewton.rl.train import default_device
+    from hopnewton.tools.reproduce import report
+
+    t0 = time.time()
+    if not args.report_only:
+        device = args.device or default_device()
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ReproduceError(f"cannot make {args.out}: {exc.strerror or exc}") from None
+        print(f"[reproduce] {len(args.tasks)} tasks side by side on {device} -> {args.out}", flush=True)
+        codes = run_workers(args, device)
+        earlier = report.read_json(args.out / "reproduce.json") or {}
+        runs = [*earlier.get("runs", []), {"argv": args.argv, "wall_clock_s": round(time.time() - t0, 1)}]
+        record = {"device": device, "quick": args.quick, "runs": runs}
+        record["wall_clock_s"] = round(sum(r["wall_clock_s"] for r in runs), 1)
+        (args.out / "reproduce.json").write_text(json.dumps(record, indent=2))
+        failed = [t for t, c in codes.items() if c != 0]
+        if failed:
+            report.write_report(args.out, args.tasks)  # for a look at what did finish; the repo is left alone
+            raise ReproduceError(
+                f"worker(s) {', '.join(failed)} failed (see {args.out}/tasks/<task>/log.txt); "
+                f"finish with --continue --out {args.out}"
+            )
+    results = report.write_report(args.out, args.tasks)
+    if args.update_repo:
+        report.update_repo(args.out, args.tasks)
+        print(f"[reproduce] wrote docs/RESULTS.md, docs/figures/results/ and models/ from {args.out}", flush=True)
+    path = archive(args.out)
+    print(f"[reproduce] {results} and {path} ({path.stat().st_size / 2**20:.1f} MiB)", flush=True)
+    print(f"[reproduce] done in {time.time() - t0:.0f} s", flush=True)
+    return path
+
+
+def _worker_main(argv: list[str]) -> int:
+    p = ArgumentParser()
+    p.add_argument("--worker", required=True)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--device", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--time-limit-s", type=float, default=None)
+    a = p.parse_args(argv)
+    from hopnewton import quiet_warp
+
+    quiet_warp()
+    worker(a.worker, a.out, a.device, QUICK if a.quick else FULL, a.seed, a.time_limit_s)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hopnewton.eval.evaluate import EvalError
+    from hopnewton.physics.asset import AssetError
+    from hopnewton.rl.train import TrainError
+    from hopnewton.util.cli import run_cli
+
+    argv = sys.argv[1:] if argv is None else argv
+    if "--worker" in argv:
+        return run_cli(lambda: _worker_main(argv), (ReproduceError, TrainError, EvalError, AssetError))
+    from hopnewton.tools.reproduce.report import ReportError
+
+    return run_cli(lambda: reproduce(parse_args(argv)), (ReproduceError, ReportError, TrainError, EvalError))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

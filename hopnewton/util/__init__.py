@@ -1,0 +1,1 @@
+"""Plumbing with no physics: the one-line CLI errors, output paths, size limits, numeric field checks."""
