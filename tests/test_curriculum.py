@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from hopnewton.env.config import EnvConfig
 from hopnewton.env.curriculum import CommandCurriculum, CurriculumTracker
-from hopnewton.env.env import EnvConfig, HopEnv
+from hopnewton.env.env import HopEnv
 
 N = 256
 DT = 0.01

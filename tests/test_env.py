@@ -5,7 +5,8 @@ import pytest
 import torch
 import warp as wp
 
-from hopnewton.env.env import EnvConfig, HopEnv
+from hopnewton.env.config import EnvConfig
+from hopnewton.env.env import HopEnv
 from hopnewton.env.rewards import reward_terms_np
 
 
@@ -157,7 +158,7 @@ def test_contact_damping_reaches_the_solver():
 def test_drop_gains_no_energy_at_the_evaluated_restitutions():
     """From 0.35 m at -1 m/s (specific energy 0.401 m) the body never rises above its starting energy for the
     damping ratios evaluation uses (restitution 0.3 and 0; docs/MODEL.md)."""
-    from hopnewton.eval.evaluate import restitution_to_dampratio
+    from hopnewton.eval.rollout import restitution_to_dampratio
 
     body, _ = _drop([restitution_to_dampratio(0.3), 0.6, 1.0])
     assert (body <= 0.35 + 1.0 / (2 * 9.81) + 1e-3).all()

@@ -11,7 +11,8 @@ import pytest
 import torch
 
 import tasks
-from hopnewton.env.env import EnvConfig, HopEnv
+from hopnewton.env.config import EnvConfig
+from hopnewton.env.env import HopEnv
 from hopnewton.rl.export import actions_to_throttle
 
 N = 6
@@ -152,16 +153,19 @@ def test_training_logs_the_apex_evaluation_measures():
     between liftoff and touchdown. Over a rollout without resets, the env's running sum equals the one computed
     from the recorded trajectory by hopnewton.eval.metrics.find_apexes."""
     from hopnewton import REPO_ROOT
-    from hopnewton.eval import evaluate as ev
+    from hopnewton.eval.metrics import find_apexes
+    from hopnewton.eval.policies import make_policy, resolve_policy
+    from hopnewton.eval.rollout import build_env_config, make_env, rollout
+    from hopnewton.eval.settings import parse_args
 
-    args = ev.parse_args(["--checkpoint", str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt"), "--vx", "0"])
-    source = ev.resolve_policy(args.checkpoint)
-    env_cfg = ev.build_env_config(source, args, 4, (0.0, 0.0), 0.45)
-    env = ev.make_env(env_cfg, args)
-    traj = ev.rollout(env, ev.make_policy(source, env), 250, np.zeros(4), np.full(4, 0.45))
+    args = parse_args(["--checkpoint", str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt"), "--vx", "0"])
+    source = resolve_policy(args.checkpoint)
+    env_cfg = build_env_config(source, args, 4, (0.0, 0.0), 0.45)
+    env = make_env(env_cfg, args)
+    traj = rollout(env, make_policy(source, env), 250, np.zeros(4), np.full(4, 0.45))
     assert not traj.done.any()
     count, err = env.apex_count.numpy(), env.ep_metrics.numpy()[:, 2]
     for i in range(4):
-        _, heights = ev.find_apexes(traj, i)
+        _, heights = find_apexes(traj, i)
         assert count[i] == len(heights) >= 2
         assert err[i] == pytest.approx(np.sum(np.abs(np.array(heights) - 0.45)), rel=1e-5)

@@ -10,6 +10,17 @@ import pytest
 
 from hopnewton.eval import evaluate as ev
 from hopnewton.eval import grid as eg
+from hopnewton.eval.figures import FIGURES, PHASE_POINTS, efficiency_map, hop_cycles
+from hopnewton.eval.metrics import EVENT_LISTS, SCALAR_METRICS, env_metrics, euler_zyx, find_apexes, summarize, t975
+from hopnewton.eval.policies import PolicySource, make_policy, resolve_policy
+from hopnewton.eval.rollout import (
+    EvalError,
+    Trajectory,
+    build_env_config,
+    dampratio_to_restitution,
+    restitution_to_dampratio,
+)
+from hopnewton.eval.settings import EvalArgs, check_args
 from hopnewton.physics.motor import MotorConfig, motor_power, motor_power_from_omega
 
 G = 9.81
@@ -66,7 +77,7 @@ def _synthetic(duration=10.0, dt=0.01, period=0.5, stance=0.1, vx=1.0, vx_cmd=1.
     quat[:, 0, 2] = np.sin(yaw_rate * t / 2)
     quat[:, 0, 3] = np.cos(yaw_rate * t / 2)
     steps4 = np.repeat(p_rotor[:, None, None], 4, axis=2)
-    traj = ev.Trajectory(
+    traj = Trajectory(
         dt=dt,
         pos_w=pos,
         quat_w=quat,
@@ -97,7 +108,7 @@ def _synthetic(duration=10.0, dt=0.01, period=0.5, stance=0.1, vx=1.0, vx_cmd=1.
 
 def test_metrics_of_a_synthetic_hop_train():
     traj, apex, stance_step = _synthetic()
-    m = ev.env_metrics(traj, 0, 0.3)
+    m = env_metrics(traj, 0, 0.3)
     steady = traj.t[1:] > 3.0 + 1e-9
     assert m["mean_power_flight_w"] == pytest.approx(2.0)
     assert m["mean_power_stance_w"] == pytest.approx(10.0)
@@ -116,15 +127,15 @@ def test_metrics_of_a_synthetic_hop_train():
     assert m["cost_of_transport"] == pytest.approx(m["energy_steady_j"] / (0.099 * G * m["distance_m"]))
     assert m["falls"] == 0 and m["fall_times"] == []
     assert m["lateral_drift_m"] == 0.0 and m["drift_per_5m"] == 0.0 and m["heading_change_rad"] == 0.0
-    cycles = ev.hop_cycles(traj, [0], 3.0)
-    assert cycles.shape == (14, ev.PHASE_POINTS, 2) and np.allclose(cycles, 0.0)
+    cycles = hop_cycles(traj, [0], 3.0)
+    assert cycles.shape == (14, PHASE_POINTS, 2) and np.allclose(cycles, 0.0)
 
 
 def test_a_reset_drops_the_hop_it_interrupts_and_counts_a_fall():
     traj, _, _ = _synthetic()
-    n_apex = len(ev.find_apexes(traj, 0)[0])
+    n_apex = len(find_apexes(traj, 0)[0])
     traj, _, _ = _synthetic(fall_at=520)  # mid-flight of the hop that lifts off at 5.1 s
-    m = ev.env_metrics(traj, 0, 0.3)
+    m = env_metrics(traj, 0, 0.3)
     assert m["falls"] == 1 and m["fall_times"] == [5.21]
     assert len(m["apex_heights"]) == n_apex - 1
 
@@ -132,20 +143,20 @@ def test_a_reset_drops_the_hop_it_interrupts_and_counts_a_fall():
 def test_drift_and_heading_over_the_steady_window():
     # 2 cm/s sideways at 1 m/s forward over the steady window 3..10 s; the heading turns 0.5 rad/s, through +-pi.
     traj, _, _ = _synthetic(vy=0.02, yaw_rate=0.5)
-    m = ev.env_metrics(traj, 0, 0.3)
+    m = env_metrics(traj, 0, 0.3)
     assert m["lateral_drift_m"] == pytest.approx(0.02 * 7.0)
     assert m["drift_per_5m"] == pytest.approx(0.02 * 7.0 / 7.0 * 5.0)
     assert m["heading_change_rad"] == pytest.approx(0.5 * 7.0)  # unwrapped: more than pi
-    m = ev.env_metrics(traj, 0, 0.5)  # a later window: 5..10 s
+    m = env_metrics(traj, 0, 0.5)  # a later window: 5..10 s
     assert m["lateral_drift_m"] == pytest.approx(0.1) and m["heading_change_rad"] == pytest.approx(2.5)
     traj, _, _ = _synthetic(vx=0.05, vy=-0.02)  # 0.35 m of travel: too little for a per-5-m figure
-    m = ev.env_metrics(traj, 0, 0.3)
+    m = env_metrics(traj, 0, 0.3)
     assert m["lateral_drift_m"] == pytest.approx(0.14) and m["drift_per_5m"] is None
     traj, _, _ = _synthetic(vy=0.02, fall_at=520)  # a reset in the window: position and heading jump
-    m = ev.env_metrics(traj, 0, 0.3)
+    m = env_metrics(traj, 0, 0.3)
     assert m["lateral_drift_m"] is None and m["drift_per_5m"] is None and m["heading_change_rad"] is None
     traj, _, _ = _synthetic(vy=0.02, fall_at=100)  # ... but a fall in the transient does not count
-    assert ev.env_metrics(traj, 0, 0.3)["lateral_drift_m"] == pytest.approx(0.14)
+    assert env_metrics(traj, 0, 0.3)["lateral_drift_m"] == pytest.approx(0.14)
 
 
 def test_settle_time_of_synthetic_step_responses():
@@ -182,7 +193,7 @@ def test_grid_cells_and_targets():
     assert vx.tolist() == [0.0] * 6 + [2.0] * 6 and z.tolist() == [0.35, 0.35, 0.5, 0.5, 0.65, 0.65] * 2
 
     def metrics(vx_mean, apex_err, hop_hz, falls):
-        s = ev.summarize
+        s = summarize
         return {
             "mean_power_w": s([2.0]),
             "vx_mean": s([vx_mean]),
@@ -208,36 +219,36 @@ def test_grid_cells_and_targets():
 
 
 def test_summary_is_mean_with_student_t_interval():
-    s = ev.summarize([1.0, 2.0, 3.0, None])
+    s = summarize([1.0, 2.0, 3.0, None])
     assert s["n"] == 3 and s["mean"] == pytest.approx(2.0) and s["std"] == pytest.approx(1.0)
     assert s["ci95"] == pytest.approx([2.0 - 4.303 / math.sqrt(3), 2.0 + 4.303 / math.sqrt(3)])
     assert s["per_env"] == [1.0, 2.0, 3.0, None]
-    assert ev.summarize([None])["mean"] is None and ev.t975(100) == 1.96
+    assert summarize([None])["mean"] is None and t975(100) == 1.96
 
 
 def test_restitution_mapping_is_the_linear_contact_relation():
-    assert ev.restitution_to_dampratio(0.0) == 1.0
+    assert restitution_to_dampratio(0.0) == 1.0
     for e in (0.05, 0.3, 0.7, 0.95):
-        zeta = ev.restitution_to_dampratio(e)
+        zeta = restitution_to_dampratio(e)
         assert 0 < zeta < 1
         assert math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)) == pytest.approx(e)
-        assert ev.dampratio_to_restitution(zeta) == pytest.approx(e)
+        assert dampratio_to_restitution(zeta) == pytest.approx(e)
     with pytest.raises(ValueError):
-        ev.restitution_to_dampratio(1.0)
+        restitution_to_dampratio(1.0)
 
 
 def test_efficiency_map_matches_the_motor_model_on_the_load_curve():
     cfg = MotorConfig()
     w = np.linspace(100.0, cfg.omega_max, 50)
-    assert np.allclose(ev.efficiency_map(w, cfg.k_m * w**2, cfg), motor_power_from_omega(w, cfg)["efficiency"])
+    assert np.allclose(efficiency_map(w, cfg.k_m * w**2, cfg), motor_power_from_omega(w, cfg)["efficiency"])
     # Off the curve: zero load does no work; more load at a given speed moves along eq. (2)-(3).
-    assert np.all(ev.efficiency_map(w, 0.0, cfg) == 0.0)
+    assert np.all(efficiency_map(w, 0.0, cfg) == 0.0)
 
 
 def test_euler_pitch_of_a_rotation_about_y():
     angle = 0.3
     q = np.array([0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2)])
-    roll, pitch, yaw = ev.euler_zyx(q)
+    roll, pitch, yaw = euler_zyx(q)
     assert pitch == pytest.approx(angle) and roll == pytest.approx(0.0) and yaw == pytest.approx(0.0)
 
 
@@ -284,12 +295,12 @@ def _metrics(out: Path) -> dict:
 
 
 DOCS = (Path(__file__).resolve().parent.parent / "docs" / "EVALUATION.md").read_text()
-PAPER_FIGURES = [ev.FIGURES[k] for k in ("kinematics", "vertical_phase", "power", "efficiency_map", "pitch_phase")]
+PAPER_FIGURES = [FIGURES[k] for k in ("kinematics", "vertical_phase", "power", "efficiency_map", "pitch_phase")]
 RUN_FIGURES = {
     "zero_run": PAPER_FIGURES,
-    "hover_run": [*PAPER_FIGURES, ev.FIGURES["tracking"]],
-    "grid_run": [ev.FIGURES["grid"]],
-    "step_run": [*PAPER_FIGURES, ev.FIGURES["step"]],
+    "hover_run": [*PAPER_FIGURES, FIGURES["tracking"]],
+    "grid_run": [FIGURES["grid"]],
+    "step_run": [*PAPER_FIGURES, FIGURES["step"]],
 }
 
 
@@ -308,21 +319,21 @@ def test_metrics_have_the_documented_keys_and_every_figure(run, request):
     m = _metrics(out)
     n = m["settings"]["num_envs"]
     assert n == (8 if run == "grid_run" else 2)
-    for key in ev.SCALAR_METRICS:
+    for key in SCALAR_METRICS:
         s = m[key]
         assert set(s) == {"mean", "ci95", "std", "n", "per_env"} and len(s["per_env"]) == n, key
         for v in [s["mean"], *s["ci95"], *s["per_env"]]:
             assert v is None or math.isfinite(v), key
     for key in ALWAYS_DEFINED:
         assert m[key]["n"] == n and all(math.isfinite(v) for v in m[key]["per_env"]), key
-    for key in ev.EVENT_LISTS:
+    for key in EVENT_LISTS:
         assert len(m[key]) == n and all(isinstance(x, list) for x in m[key]), key
     for key in m:
         assert f"`{key}`" in DOCS, f"metrics.json key {key} is not in docs/EVALUATION.md"
     assert sorted(m["figures"]) == sorted(RUN_FIGURES[run])
     for name in RUN_FIGURES[run]:
         _assert_png_not_blank(out / name)
-    traj = ev.Trajectory.load(out / "trajectory.npz")
+    traj = Trajectory.load(out / "trajectory.npz")
     assert traj.num_envs == n and traj.pos_w.shape[0] == traj.num_steps + 1
 
 
@@ -351,7 +362,7 @@ def test_grid_runs_every_cell_with_its_command(grid_run):
     assert [(c["vx_cmd"], c["z_tgt"]) for c in m["grid"]["cells"]] == cells
     assert [(c["vx_cmd"], c["z_tgt"]) for c in m["grid_summary"]["cells"]] == cells
     # Cell c owns envs 2c, 2c + 1: their pinned commands are the cell's, all the rollout long.
-    traj = ev.Trajectory.load(grid_run / "trajectory.npz")
+    traj = Trajectory.load(grid_run / "trajectory.npz")
     for c, (v, z) in enumerate(cells):
         assert np.all(traj.v_x_cmd[:, 2 * c : 2 * c + 2] == v) and np.allclose(traj.z_tgt[:, 2 * c : 2 * c + 2], z)
         assert m["grid"]["cells"][c]["metrics"]["vx_mean"]["per_env"] == m["vx_mean"]["per_env"][2 * c : 2 * c + 2]
@@ -376,7 +387,7 @@ def test_grid_runs_every_cell_with_its_command(grid_run):
 
 def test_step_switches_the_command_at_the_step_time(step_run):
     m = _metrics(step_run)
-    traj = ev.Trajectory.load(step_run / "trajectory.npz")
+    traj = Trajectory.load(step_run / "trajectory.npz")
     k = 50  # 0.5 s at the 100 Hz control rate
     assert np.all(traj.v_x_cmd[:k] == 0.0) and np.all(traj.v_x_cmd[k:] == 1.0)
     st = m["step"]
@@ -404,7 +415,7 @@ def test_compare_writes_the_table_and_figures(zero_run, hover_run, tmp_path, cap
     rows = [line for line in table.splitlines() if line.startswith("| hover") or line.startswith("| zero")]
     assert len(rows) == 2 and "(reference)" in rows[0]
     for name in ("power_comparison", "pitch_phase_comparison"):
-        assert (out / ev.FIGURES[name]).read_bytes()[:8] == PNG_MAGIC
+        assert (out / FIGURES[name]).read_bytes()[:8] == PNG_MAGIC
     assert "reduction by hover" in capsys.readouterr().out
 
 
@@ -442,13 +453,13 @@ def test_rebuilt_checkpoint_and_exported_policy_agree(checkpoint):
     import torch
 
     run, env = checkpoint
-    a = ev.resolve_policy(str(run / "model_0.pt"))
-    b = ev.resolve_policy(str(run / "exported" / "policy.pt"))
+    a = resolve_policy(str(run / "model_0.pt"))
+    b = resolve_policy(str(run / "exported" / "policy.pt"))
     assert (a.kind, b.kind) == ("checkpoint", "torchscript") and a.task == b.task == "hop_forward"
-    assert a.vx_range == b.vx_range == (0.0, 2.0) and ev.resolve_policy(str(run)).path == run / "model_0.pt"
+    assert a.vx_range == b.vx_range == (0.0, 2.0) and resolve_policy(str(run)).path == run / "model_0.pt"
     obs = torch.randn(2, 18)
-    u_a = ev.make_policy(a, env).act(obs)
-    u_b = ev.make_policy(b, env).act(obs)
+    u_a = make_policy(a, env).act(obs)
+    u_b = make_policy(b, env).act(obs)
     assert u_a.shape == (2, 4) and torch.allclose(u_a, u_b, atol=1e-6)
     assert torch.all((u_a >= 0) & (u_a <= 1))
 
@@ -528,8 +539,8 @@ def test_bad_grid_and_step_input_is_one_line_and_exit_2(tmp_path, capsys):
     _fails(["--checkpoint", str(ck), "--grid", "--grid-heights", "0.9"], capsys, "grid height 0.9 is outside")
     _fails(["--checkpoint", str(ck), "--step", "0", "2.5"], capsys, "--step speed 2.5 is outside")
     for empty in ({"grid_speeds": ()}, {"grid_heights": ()}):
-        with pytest.raises(ev.EvalError, match="needs at least one value"):
-            ev.check_args(ev.EvalArgs(policy="hover", grid=True, **empty))
+        with pytest.raises(EvalError, match="needs at least one value"):
+            check_args(EvalArgs(policy="hover", grid=True, **empty))
 
 
 def test_env_config_comes_from_the_run_with_this_checkouts_asset():
@@ -541,10 +552,10 @@ def test_env_config_comes_from_the_run_with_this_checkouts_asset():
     run_env = to_jsonable(cfg)
     run_env["sim"]["asset"] = "/gpu-host/checkout/usd/hopper.usda"
     run_env["motor"]["tau_s"] = 0.03  # a physics override of the training run is kept
-    source = ev.PolicySource("checkpoint", "x", "hop_forward", None, (0.0, 2.0), (0.35, 0.65), {"env": run_env})
-    out = ev.build_env_config(source, ev.EvalArgs(policy="hover", duration_s=3.0), 4, (1.0, 1.0), 0.5)
+    source = PolicySource("checkpoint", "x", "hop_forward", None, (0.0, 2.0), (0.35, 0.65), {"env": run_env})
+    out = build_env_config(source, EvalArgs(policy="hover", duration_s=3.0), 4, (1.0, 1.0), 0.5)
     assert out.sim.asset == DEFAULT_ASSET and out.motor.tau_s == 0.03
     assert (out.num_envs, out.vx_cmd_range, out.z_tgt_range) == (4, (1.0, 1.0), (0.5, 0.5))
     assert not out.randomization.enabled and out.init_vx_fraction == (0.0, 0.0) and out.episode_length_s > 3.0
-    grid = ev.build_env_config(source, ev.EvalArgs(policy="hover", grid=True), 8, (0.0, 1.5), (0.35, 0.6))
+    grid = build_env_config(source, EvalArgs(policy="hover", grid=True), 8, (0.0, 1.5), (0.35, 0.6))
     assert (grid.vx_cmd_range, grid.z_tgt_range) == ((0.0, 1.5), (0.35, 0.6))  # every cell's command is inside

@@ -12,6 +12,7 @@ import pytest
 from hopnewton import DEFAULT_ASSET, REPO_ROOT
 from hopnewton.apps import export_policy as xp
 from hopnewton.eval import evaluate as ev
+from hopnewton.eval.settings import parse_args
 from hopnewton.eval.usd import writer as xu
 from hopnewton.tools import benchmark as bench
 from hopnewton.tools import fuzz
@@ -61,18 +62,18 @@ def test_default_outputs_are_outside_docs():
         "benchmark": bench.parse_args(["--device", "cpu"]).out_dir,
         "sensitivity --json": sens.parse_args([]).json,
         "sensitivity --fig-dir": sens.parse_args([]).fig_dir,
-        "evaluate --out": ev.parse_args(["--policy", "hover"]).out,
+        "evaluate --out": parse_args(["--policy", "hover"]).out,
     }
     for name, path in defaults.items():
         assert path.is_relative_to(out), f"{name} defaults to {path}, not under out/"
         assert not path.exists(), f"{name} defaults to an existing {path}: a second run would be refused"
     assert bench.parse_args(["--device", "cpu", "--quick"]).out_dir.parent == out / "benchmarks" / "cpu"
     # two default evaluations never share a folder
-    first = ev.parse_args(["--policy", "hover"]).out
+    first = parse_args(["--policy", "hover"]).out
     made = [p for p in (first.parent.parent, first.parent) if not p.exists()]
     first.mkdir(parents=True)
     try:
-        assert ev.parse_args(["--policy", "hover"]).out != first
+        assert parse_args(["--policy", "hover"]).out != first
     finally:
         for p in (first, *reversed(made)):
             p.rmdir()
@@ -363,19 +364,19 @@ def test_bad_physical_values_in_the_usd_are_named(old, new, expected, tmp_path):
 
 
 def _env_cfg(**kw):
-    from hopnewton.env.env import EnvConfig
+    from hopnewton.env.config import EnvConfig
 
     return EnvConfig(**kw)
 
 
 def _rand_cfg(**kw):
-    from hopnewton.env.env import RandomizationConfig
+    from hopnewton.env.config import RandomizationConfig
 
     return RandomizationConfig(**kw)
 
 
 def _sim_cfg(**kw):
-    from hopnewton.env.env import EnvConfig
+    from hopnewton.env.config import EnvConfig
     from hopnewton.physics.sim import SimConfig
 
     return EnvConfig(sim=SimConfig(**kw))
@@ -411,7 +412,8 @@ def test_bad_config_values_are_named(make, kwargs, expected):
 
 
 def test_fields_assigned_after_construction_are_checked_by_the_env():
-    from hopnewton.env.env import EnvConfig, HopEnv
+    from hopnewton.env.config import EnvConfig
+    from hopnewton.env.env import HopEnv
     from hopnewton.rl.run_config import OverrideError, apply_override
 
     cfg = EnvConfig(num_envs=2)

@@ -51,9 +51,10 @@ def test_camera_follows_the_hopper(renderer):
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])
 def test_evaluate_records_its_rollout(tmp_path, suffix):
     from hopnewton.eval import evaluate as ev
+    from hopnewton.eval.settings import parse_args
 
     video = tmp_path / f"clip{suffix}"
-    args = ev.parse_args(
+    args = parse_args(
         ["--policy", "hover", "--num-envs", "2", "--duration", "0.5", "--no-figures", "--no-progress"]
         + ["--out", str(tmp_path / "eval"), "--record", str(video), "--record-fps", "20", "--record-env", "1"]
     )

@@ -160,7 +160,7 @@ def test_log_root_that_cannot_be_made(tmp_path, capsys):
 
 
 def test_runs_started_in_the_same_second_get_their_own_directories(tmp_path):
-    from hopnewton.rl.train import make_log_dir
+    from hopnewton.rl.train_args import make_log_dir
 
     dirs = {make_log_dir(tmp_path, "hop_forward", "run") for _ in range(3)}
     assert len(dirs) == 3 and all(d.is_dir() for d in dirs)
@@ -188,7 +188,7 @@ def test_cpu_default_starts_from_the_committed_hopping_policy(tmp_path, capsys):
     import tasks
     from hopnewton import REPO_ROOT
     from hopnewton.env.env import HopEnv
-    from hopnewton.rl.train import default_init, parse_args
+    from hopnewton.rl.train_args import default_init, parse_args
 
     run = _run(tmp_path, "--max-iterations", "1")  # _run passes --from-scratch
     assert json.loads((run / "config.json").read_text())["init_from"] is None
@@ -266,7 +266,7 @@ def test_overrides_reach_nested_and_frozen_configs():
 
 
 def test_overrides_may_sit_between_options():
-    from hopnewton.rl.train import parse_args
+    from hopnewton.rl.train_args import parse_args
 
     args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_waste=0.3"])
     assert args.overrides == ["ppo.save_interval=5", "env.reward.w_waste=0.3"] and args.run_name == "x"
@@ -274,7 +274,7 @@ def test_overrides_may_sit_between_options():
 
 def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
     """Under torchrun each rank builds its env on cuda:LOCAL_RANK with seed + RANK (no GPU needed to check)."""
-    from hopnewton.rl.train import build_configs, parse_args
+    from hopnewton.rl.train_args import build_configs, parse_args
 
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("LOCAL_RANK", "1")

@@ -10,7 +10,8 @@ import newton
 import numpy as np
 import warp as wp
 
-from hopnewton.env.env import EnvConfig, HopEnv
+from hopnewton.env.config import EnvConfig
+from hopnewton.env.env import HopEnv
 
 zetas = [0.2, 0.25, 0.3, 0.33, 0.36, 0.5, 0.7, 1.0]
 

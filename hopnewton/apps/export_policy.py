@@ -39,7 +39,7 @@ def load_run(checkpoint: Path):
     """(checkpoint dict, config.json dict, EnvConfig) of a training run's checkpoint; ExportError if any is unfit."""
     import tasks
     from hopnewton.rl.run_config import run_env_config
-    from hopnewton.rl.train import TrainError, check_checkpoint
+    from hopnewton.rl.train_args import TrainError, check_checkpoint
 
     try:
         ckpt = check_checkpoint(str(checkpoint))

@@ -21,10 +21,9 @@ import warp as wp
 from tensordict import TensorDict
 
 from hopnewton import G
-from hopnewton.env.config import EnvConfig, RandomizationConfig  # noqa: F401 (re-exported: hopnewton.env.env.EnvConfig)
+from hopnewton.env.config import EnvConfig
 from hopnewton.env.curriculum import CurriculumTracker
-from hopnewton.env.kernels import (  # noqa: F401 (re-exported: hopnewton.env.env.TERMINATION_CAUSES, ...)
-    CAUSE_NONFINITE,
+from hopnewton.env.kernels import (
     CRITIC_EXTRA_DIM,
     METRIC_NAMES,
     NUM_METRICS,

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import warp as wp
 
-from hopnewton.env.config import EnvConfig, RandomizationConfig  # noqa: F401 (re-exported: hopnewton.env.env.EnvConfig)
 from hopnewton.env.rewards import NUM_TERMS
 
 METRIC_NAMES: tuple[str, ...] = (

@@ -30,71 +30,43 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton.eval import grid
-
-# The pieces of an evaluation, one module each; imported here too, so hopnewton.eval.evaluate.X keeps working.
-from hopnewton.eval.figures import (  # noqa: F401
+from hopnewton.eval.figures import (
     FIGURES,
-    PAPER_COLORS,
-    PHASE_POINTS,
-    _plt,
-    draw_pitch_cycles,
-    efficiency_map,
     fig_efficiency_map,
     fig_kinematics,
-    fig_pitch_comparison,
     fig_pitch_phase,
     fig_power,
-    fig_power_comparison,
     fig_tracking,
     fig_vertical_phase,
-    hop_cycles,
 )
-from hopnewton.eval.metrics import (  # noqa: F401
-    EVENT_LISTS,
-    SCALAR_METRICS,
+from hopnewton.eval.metrics import (
     compute_metrics,
-    drift_metrics,
-    env_metrics,
-    euler_zyx,
-    find_apexes,
     fmt_summary,
-    pitch_and_rate,
     power_floor,
-    stance_steps,
     summarize,
-    t975,
 )
-from hopnewton.eval.policies import (  # noqa: F401
-    BUILTIN_POLICIES,
-    Policy,
+from hopnewton.eval.policies import (
     PolicySource,
     make_policy,
     resolve_policy,
 )
-from hopnewton.eval.rollout import (  # noqa: F401
-    BODY_Q_BYTES_PER_ENV_STEP,
-    RECORD_BYTES_PER_ENV_STEP,
+from hopnewton.eval.rollout import (
     EvalError,
-    PinnedCommands,
     ProgressBar,
     Trajectory,
     build_env_config,
     dampratio_to_restitution,
     make_env,
-    restitution_to_dampratio,
     rollout,
 )
-from hopnewton.eval.settings import (  # noqa: F401
-    DEFAULT_STEP_TIME,
+from hopnewton.eval.settings import (
     DEFAULT_VX,
     DEFAULT_Z,
-    SWEEP_SPEEDS,
     EvalArgs,
     check_args,
     check_size,
     control_steps,
     parse_args,
-    planned_num_envs,
     size_label,
 )
 

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import REPO_ROOT
-from hopnewton.eval.evaluate import EvalArgs, EvalError
+from hopnewton.eval.rollout import EvalError
+from hopnewton.eval.settings import EvalArgs
 from hopnewton.util.cli import ArgumentParser
 
 VIEWERS = ("gl", "rerun", "null")
@@ -151,29 +152,32 @@ def live(args: PlayArgs) -> dict:
     import torch
 
     from hopnewton.eval import evaluate as ev
+    from hopnewton.eval.policies import make_policy, resolve_policy
     from hopnewton.eval.render import follow_camera
+    from hopnewton.eval.rollout import PinnedCommands, build_env_config, make_env
+    from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, check_args, control_steps
 
     if args.viewer == "null" and args.duration_s is None:
         raise EvalError("--viewer null needs --duration")
     eargs = _eval_args(args, REPO_ROOT / "out" / "play", duration_s=args.duration_s or LIVE_EPISODE_S)
-    ev.check_args(eargs)
-    source = ev.resolve_policy(args.checkpoint, args.task)
+    check_args(eargs)
+    source = resolve_policy(args.checkpoint, args.task)
     vx_range = source.vx_range or (-math.inf, math.inf)
     z_range = source.z_range or (0.0, math.inf)
-    vx = ev._default_command(args.vx, ev.DEFAULT_VX, source.vx_range)
-    z = ev._default_command(args.z, ev.DEFAULT_Z, source.z_range)
+    vx = ev._default_command(args.vx, DEFAULT_VX, source.vx_range)
+    z = ev._default_command(args.z, DEFAULT_Z, source.z_range)
     ev.check_command("--vx", vx, source.vx_range, source, False)
     ev.check_command("--z", z, source.z_range, source, False)
     torch.manual_seed(args.seed)
     env_vx = source.vx_range or (vx, vx)
-    env_cfg = ev.build_env_config(source, eargs, args.num_envs, env_vx, source.z_range or (z, z))
+    env_cfg = build_env_config(source, eargs, args.num_envs, env_vx, source.z_range or (z, z))
     dt = env_cfg.sim.control_dt_s
-    max_steps = None if args.duration_s is None else ev.control_steps(args.duration_s, dt)
-    env = ev.make_env(env_cfg, eargs)
-    policy = ev.make_policy(source, env)
+    max_steps = None if args.duration_s is None else control_steps(args.duration_s, dt)
+    env = make_env(env_cfg, eargs)
+    policy = make_policy(source, env)
     viewer = make_viewer(args, max_steps)
     keys = KeyEdges(viewer) if args.viewer == "gl" else None
-    commands = ev.PinnedCommands(env, vx, z)
+    commands = PinnedCommands(env, vx, z)
     print(f"[hopnewton] playing {source.label} on {args.viewer}: {KEYS}", flush=True)
     s = env.sim
     viewer.set_model(s.model)

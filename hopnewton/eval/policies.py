@@ -124,7 +124,7 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
     except Exception:  # not TorchScript: try an rsl-rl checkpoint
         pass
 
-    from hopnewton.rl.train import TrainError, check_checkpoint
+    from hopnewton.rl.train_args import TrainError, check_checkpoint
 
     try:
         ckpt = check_checkpoint(str(path))

@@ -16,8 +16,8 @@ from hopnewton.rl.run_config import run_env_config
 from hopnewton.util.cli import first_line
 
 if TYPE_CHECKING:
-    from hopnewton.eval.evaluate import EvalArgs
     from hopnewton.eval.policies import Policy, PolicySource
+    from hopnewton.eval.settings import EvalArgs
 
 RECORD_BYTES_PER_ENV_STEP = 400
 """Host bytes one env's control step costs a rollout: ~185 B recorded (:class:`Trajectory`: 8 state and 9 step

@@ -23,20 +23,17 @@ from pathlib import Path
 from hopnewton import REPO_ROOT, quiet_warp
 from hopnewton.rl.resume import continuation, whole_record
 from hopnewton.rl.run_config import to_jsonable
-from hopnewton.rl.train_args import (  # noqa: F401 (re-exported: hopnewton.rl.train.build_configs, ...)
+from hopnewton.rl.train_args import (
     TrainArgs,
     TrainError,
     build_configs,
     check_checkpoint,
     check_log_root,
-    check_ppo,
     check_size,
-    default_device,
     default_init,
     final_checkpoint,
     make_log_dir,
     max_iterations,
-    paper_reward,
     parse_args,
 )
 from hopnewton.util.cli import first_line

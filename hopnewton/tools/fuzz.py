@@ -85,7 +85,7 @@ class FuzzConfig:
 def fuzz_env_config(cfg: FuzzConfig):
     """The task's env config with the fuzz's size, device, seed and widened randomization."""
     import tasks
-    from hopnewton.env.env import RandomizationConfig
+    from hopnewton.env.config import RandomizationConfig
 
     env_cfg, _ = tasks.load(cfg.task)
     return replace(
@@ -115,7 +115,8 @@ def run_fuzz(cfg: FuzzConfig, log=print) -> dict:
     import torch
     import warp as wp
 
-    from hopnewton.env.env import TERMINATION_CAUSES, HopEnv
+    from hopnewton.env.env import HopEnv
+    from hopnewton.env.kernels import TERMINATION_CAUSES
 
     cfg.validate()
     env = HopEnv(fuzz_env_config(cfg))

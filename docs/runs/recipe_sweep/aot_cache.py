@@ -44,7 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     wp.config.quiet = True
     import torch
 
-    from hopnewton.env.env import EnvConfig, HopEnv
+    from hopnewton.env.config import EnvConfig
+    from hopnewton.env.env import HopEnv
 
     t = time.time()
     env = HopEnv(EnvConfig(num_envs=args.num_envs, device="cpu"))

@@ -43,7 +43,7 @@ import numpy as np
 from newton.viewer import ViewerUSD
 
 from hopnewton import DEFAULT_ASSET
-from hopnewton.eval.evaluate import Trajectory
+from hopnewton.eval.rollout import Trajectory
 from hopnewton.eval.usd.writer import SampledFrames, write_env, write_info, write_trail
 
 

@@ -33,7 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import DEFAULT_ASSET
-from hopnewton.eval.evaluate import BUILTIN_POLICIES, EvalArgs, EvalError, Trajectory
+from hopnewton.eval.policies import BUILTIN_POLICIES
+from hopnewton.eval.rollout import EvalError, Trajectory
+from hopnewton.eval.settings import EvalArgs
 from hopnewton.physics.sim import SimConfig
 from hopnewton.util.cli import ArgumentParser
 
@@ -441,6 +443,9 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
     import torch
 
     from hopnewton.eval import evaluate as ev
+    from hopnewton.eval.policies import make_policy, resolve_policy
+    from hopnewton.eval.rollout import ProgressBar, build_env_config, make_env, rollout
+    from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, check_args, check_size, control_steps
 
     check_outputs(args)
     if not (args.fps > 0 and math.isfinite(args.fps)):
@@ -465,20 +470,20 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
         figures=False,
         progress=args.progress,
     )
-    ev.check_args(eargs)
-    source = ev.resolve_policy(args.checkpoint or args.policy, args.task)
-    vx = ev._default_command(args.vx, ev.DEFAULT_VX, source.vx_range)
-    z = ev._default_command(args.z, ev.DEFAULT_Z, source.z_range)
+    check_args(eargs)
+    source = resolve_policy(args.checkpoint or args.policy, args.task)
+    vx = ev._default_command(args.vx, DEFAULT_VX, source.vx_range)
+    z = ev._default_command(args.z, DEFAULT_Z, source.z_range)
     ev.check_command("--vx", vx, source.vx_range, source, args.allow_out_of_range)
     ev.check_command("--z", z, source.z_range, source, args.allow_out_of_range)
     torch.manual_seed(args.seed)
-    env_cfg = ev.build_env_config(source, eargs, args.num_envs, (vx, vx), z)
-    steps = ev.control_steps(args.duration_s, env_cfg.sim.control_dt_s)
-    ev.check_size(args.num_envs, steps, args.device, record_body_q=True)
-    env = ev.make_env(env_cfg, eargs)
-    policy = ev.make_policy(source, env)
-    bar = ev.ProgressBar(steps, f"{source.label} ", enabled=args.progress)
-    traj = ev.rollout(env, policy, steps, np.full(args.num_envs, vx), np.full(args.num_envs, z), True, bar)
+    env_cfg = build_env_config(source, eargs, args.num_envs, (vx, vx), z)
+    steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
+    check_size(args.num_envs, steps, args.device, record_body_q=True)
+    env = make_env(env_cfg, eargs)
+    policy = make_policy(source, env)
+    bar = ProgressBar(steps, f"{source.label} ", enabled=args.progress)
+    traj = rollout(env, policy, steps, np.full(args.num_envs, vx), np.full(args.num_envs, z), True, bar)
     frames = sample_frames(traj, args.fps, args.spacing_m)
     info = {"policy": source.label, "task": source.task, "vxCmd": vx, "zTgt": z, "seed": args.seed}
     if args.writer == "newton":

@@ -139,7 +139,7 @@ def parse_args(argv: list[str] | None = None) -> BenchConfig:
     p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
     a = p.parse_args(argv)
 
-    from hopnewton.rl.train import default_device
+    from hopnewton.rl.train_args import default_device
     from hopnewton.util.limits import ResourceError, check_num_envs
 
     device = a.device or default_device()

@@ -14,11 +14,7 @@ import shutil
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
-from hopnewton.tools.reproduce.tables import (  # noqa: F401 (re-exported: hopnewton.tools.reproduce.report.Run, read_json, ...)
-    PAPER,
-    PAPER_HEADLINE_VX,
-    PULSE_RATIO,
-    TARGETS,
+from hopnewton.tools.reproduce.tables import (
     Run,
     _ci,
     _eval_cmd,
@@ -26,7 +22,6 @@ from hopnewton.tools.reproduce.tables import (  # noqa: F401 (re-exported: hopne
     ablation_table,
     grid_table,
     headline_table,
-    read_json,
     robustness_table,
     stopped_early,
     sweep_table,

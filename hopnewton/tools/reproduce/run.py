@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
-from hopnewton.rl.train import final_checkpoint
+from hopnewton.rl.train_args import final_checkpoint
 from hopnewton.util.cli import ArgumentParser
 
 HEADLINE = {"hop_in_place": (0.0, 0.4)}
@@ -114,7 +114,7 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``.
     What an earlier worker finished there (the training, evaluations that succeeded) is kept, not redone."""
     from hopnewton.eval import evaluate
-    from hopnewton.tools.reproduce.report import read_json
+    from hopnewton.tools.reproduce.tables import read_json
 
     task_dir = out / "tasks" / task
     task_dir.mkdir(parents=True, exist_ok=True)
@@ -162,11 +162,12 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
 
 def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None, status: dict) -> Path:
     from hopnewton.rl import train
+    from hopnewton.rl.train_args import parse_args
 
     # Only what places the output (and, for --quick, the toy size): device, seed and every setting are the defaults,
     # so the run's record.json shows the README's command. A non-default device or seed is passed on as given.
     argv = ["--task", task, "--log-root", str(out / "logs"), *size.train_args]
-    from hopnewton.rl.train import default_device
+    from hopnewton.rl.train_args import default_device
 
     if device != default_device():
         argv += ["--device", device]
@@ -177,8 +178,8 @@ def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     if status.get("run_dir"):  # an earlier call stopped at its time limit: this one continues that training
         argv += ["--resume", str(final_checkpoint(out / status["run_dir"]))]
     t0 = time.time()
-    run_dir = train.train(train.parse_args(argv))
-    from hopnewton.tools.reproduce.report import read_json
+    run_dir = train.train(parse_args(argv))
+    from hopnewton.tools.reproduce.tables import read_json
 
     record = read_json(run_dir / "record.json") or {}
     stopped = record.get("stopped_by_time_limit", False)
@@ -306,8 +307,9 @@ def archive(out: Path) -> Path:
 
 
 def reproduce(args: ReproduceArgs) -> Path:
-    from hopnewton.rl.train import default_device
+    from hopnewton.rl.train_args import default_device
     from hopnewton.tools.reproduce import report
+    from hopnewton.tools.reproduce.tables import read_json
 
     t0 = time.time()
     if not args.report_only:
@@ -318,7 +320,7 @@ def reproduce(args: ReproduceArgs) -> Path:
             raise ReproduceError(f"cannot make {args.out}: {exc.strerror or exc}") from None
         print(f"[reproduce] {len(args.tasks)} tasks side by side on {device} -> {args.out}", flush=True)
         codes = run_workers(args, device)
-        earlier = report.read_json(args.out / "reproduce.json") or {}
+        earlier = read_json(args.out / "reproduce.json") or {}
         runs = [*earlier.get("runs", []), {"argv": args.argv, "wall_clock_s": round(time.time() - t0, 1)}]
         record = {"device": device, "quick": args.quick, "runs": runs}
         record["wall_clock_s"] = round(sum(r["wall_clock_s"] for r in runs), 1)
@@ -357,9 +359,9 @@ def _worker_main(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hopnewton.eval.evaluate import EvalError
+    from hopnewton.eval.rollout import EvalError
     from hopnewton.physics.asset import AssetError
-    from hopnewton.rl.train import TrainError
+    from hopnewton.rl.train_args import TrainError
     from hopnewton.util.cli import run_cli
 
     argv = sys.argv[1:] if argv is None else argv
