@@ -5,7 +5,7 @@ See ``python scripts/evaluate.py --help`` and docs/EVALUATION.md.
 
 import sys
 
-from hopnewton.eval.evaluate import main
+from hopnewton.apps.evaluate import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -5,7 +5,7 @@ See ``python scripts/export_usd.py --help`` and docs/EVALUATION.md.
 
 import sys
 
-from hopnewton.eval.usd.writer import main
+from hopnewton.apps.export_usd import main
 
 if __name__ == "__main__":
     sys.exit(main())

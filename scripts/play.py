@@ -6,7 +6,7 @@ See ``python scripts/play.py --help`` and docs/EVALUATION.md.
 
 import sys
 
-from hopnewton.eval.play import main
+from hopnewton.apps.play import main
 
 if __name__ == "__main__":
     sys.exit(main())

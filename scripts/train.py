@@ -2,7 +2,7 @@
 
 import sys
 
-from hopnewton.rl.train import main
+from hopnewton.apps.train import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -137,7 +137,7 @@ def test_env_samples_commands_under_the_bound_and_sees_its_changes():
 
 
 def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
-    from hopnewton.rl.train import main
+    from hopnewton.apps.train import main
 
     root = tmp_path / "logs"
     args = ["--task", "hop_forward", "--num-envs", "8", "--max-iterations", "1", "--device", "cpu", "--no-final-eval"]

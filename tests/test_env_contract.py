@@ -153,10 +153,10 @@ def test_training_logs_the_apex_evaluation_measures():
     between liftoff and touchdown. Over a rollout without resets, the env's running sum equals the one computed
     from the recorded trajectory by hopnewton.eval.metrics.find_apexes."""
     from hopnewton import REPO_ROOT
+    from hopnewton.apps.evaluate import parse_args
     from hopnewton.eval.metrics import find_apexes
     from hopnewton.eval.policies import make_policy, resolve_policy
     from hopnewton.eval.rollout import build_env_config, make_env, rollout
-    from hopnewton.eval.settings import parse_args
 
     args = parse_args(["--checkpoint", str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt"), "--vx", "0"])
     source = resolve_policy(args.checkpoint)

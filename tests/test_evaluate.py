@@ -8,19 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopnewton.eval import evaluate as ev
+from hopnewton.apps.evaluate import main
 from hopnewton.eval import grid as eg
 from hopnewton.eval.figures import FIGURES, PHASE_POINTS, efficiency_map, hop_cycles
 from hopnewton.eval.metrics import EVENT_LISTS, SCALAR_METRICS, env_metrics, euler_zyx, find_apexes, summarize, t975
 from hopnewton.eval.policies import PolicySource, make_policy, resolve_policy
-from hopnewton.eval.rollout import (
-    EvalError,
-    Trajectory,
-    build_env_config,
-    dampratio_to_restitution,
-    restitution_to_dampratio,
-)
-from hopnewton.eval.settings import EvalArgs, check_args
+from hopnewton.eval.rollout import Trajectory, build_env_config, dampratio_to_restitution, restitution_to_dampratio
+from hopnewton.eval.settings import EvalArgs, EvalError, check_args
 from hopnewton.physics.motor import MotorConfig, motor_power, motor_power_from_omega
 
 G = 9.81
@@ -259,7 +253,7 @@ def test_euler_pitch_of_a_rotation_about_y():
 def zero_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("eval_zero")
     argv = ["--policy", "zero", "--num-envs", "2", "--duration", "1.5"]
-    assert ev.main([*argv, "--out", str(out), "--no-progress"]) == 0
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 0
     return out
 
 
@@ -268,7 +262,7 @@ def hover_run(tmp_path_factory):
     """The hover baseline as a 2-speed sweep (1 trial each): exercises --sweep and its figure too."""
     out = tmp_path_factory.mktemp("eval_hover")
     argv = ["--policy", "hover", "--sweep", "--sweep-speeds", "0.5", "1.5", "--trials", "1", "--duration", "2"]
-    assert ev.main([*argv, "--z", "0.4", "--out", str(out), "--no-progress"]) == 0
+    assert main([*argv, "--z", "0.4", "--out", str(out), "--no-progress"]) == 0
     return out
 
 
@@ -277,7 +271,7 @@ def grid_run(tmp_path_factory):
     """The hover baseline on a 2 x 2 command grid, 2 trials per cell: 8 envs in one rollout."""
     out = tmp_path_factory.mktemp("eval_grid")
     argv = ["--policy", "hover", "--grid", "--grid-speeds", "0", "1.5", "--grid-heights", "0.35", "0.6"]
-    assert ev.main([*argv, "--trials", "2", "--duration", "1.5", "--out", str(out), "--no-progress"]) == 0
+    assert main([*argv, "--trials", "2", "--duration", "1.5", "--out", str(out), "--no-progress"]) == 0
     return out
 
 
@@ -286,7 +280,7 @@ def step_run(tmp_path_factory):
     """The hover baseline through a command step 0 -> 1 m/s at 0.5 s, 2 envs."""
     out = tmp_path_factory.mktemp("eval_step")
     argv = ["--policy", "hover", "--step", "0", "1", "--step-time", "0.5", "--num-envs", "2", "--duration", "2"]
-    assert ev.main([*argv, "--out", str(out), "--no-progress"]) == 0
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 0
     return out
 
 
@@ -410,7 +404,7 @@ def test_zero_policy_is_passive(zero_run):
 
 def test_compare_writes_the_table_and_figures(zero_run, hover_run, tmp_path, capsys):
     out = tmp_path / "cmp"
-    assert ev.main(["--compare", str(hover_run), str(zero_run / "metrics.json"), "--out", str(out)]) == 0
+    assert main(["--compare", str(hover_run), str(zero_run / "metrics.json"), "--out", str(out)]) == 0
     table = (out / "comparison.md").read_text()
     rows = [line for line in table.splitlines() if line.startswith("| hover") or line.startswith("| zero")]
     assert len(rows) == 2 and "(reference)" in rows[0]
@@ -468,7 +462,7 @@ def test_checkpoint_end_to_end(checkpoint, tmp_path):
     run, _ = checkpoint
     out = tmp_path / "ck"
     argv = ["--checkpoint", str(run / "model_0.pt"), "--num-envs", "2", "--duration", "0.5", "--no-figures"]
-    assert ev.main([*argv, "--vx", "1.0", "--mass-scale", "1.1", "--restitution", "0.3", "--out", str(out)]) == 0
+    assert main([*argv, "--vx", "1.0", "--mass-scale", "1.1", "--restitution", "0.3", "--out", str(out)]) == 0
     m = _metrics(out)
     assert m["policy"]["kind"] == "checkpoint" and m["command"] == {"vx": 1.0, "z": 0.4}
     assert m["settings"]["mass_scale"] == pytest.approx([1.1, 1.1])
@@ -492,7 +486,7 @@ def _fake_checkpoint(directory: Path, obs_dim: int = 18, task: str | None = "hop
 
 
 def _fails(argv, capsys, expected: str) -> None:
-    assert ev.main([*argv, "--no-progress"]) == 2
+    assert main([*argv, "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and expected in err, err
     assert len(err.splitlines()) == 1 and "Traceback" not in err

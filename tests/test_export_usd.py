@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 
+from hopnewton import DEFAULT_ASSET
+from hopnewton.apps.export_usd import export, main, parse_args
 from hopnewton.eval.usd import writer as ex
 from hopnewton.physics.asset import read_asset
 
@@ -14,8 +16,8 @@ SPACING = 0.5
 def exported(tmp_path_factory):
     out = tmp_path_factory.mktemp("usd") / "hover.usda"
     argv = ["--policy", "hover", "--num-envs", "2", "--duration", "0.5", "--fps", str(FPS), "--out", str(out)]
-    args = ex.parse_args([*argv, "--spacing", str(SPACING), "--seed", "3", "--no-progress"])
-    frames, traj = ex.export(args)
+    args = parse_args([*argv, "--spacing", str(SPACING), "--seed", "3", "--no-progress"])
+    frames, traj = export(args)
     return out, frames, traj
 
 
@@ -63,7 +65,7 @@ def test_body_heights_and_leg_are_the_simulated_ones(exported):
 
     path, frames, traj = exported
     stage = Usd.Stage.Open(str(path))
-    asset = read_asset(ex.DEFAULT_ASSET)
+    asset = read_asset(DEFAULT_ASSET)
     cache = UsdGeom.XformCache()
     for i in range(2):
         body = stage.GetPrimAtPath(f"/World/Env_{i}/Hopper/body")
@@ -98,7 +100,7 @@ def test_binary_stage_and_bad_arguments(exported, tmp_path, capsys):
         (["--policy", "zero", "--out", str(tmp_path / "x.usda"), "--fps", "0"], "--fps must be positive"),
         (["--checkpoint", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "x.usda")], "checkpoint not found"),
     ):
-        assert ex.main(argv) == 2
+        assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and expected in err and len(err.splitlines()) == 1
 
@@ -112,8 +114,8 @@ FPS_NEWTON = 30.0
 def exported_newton(tmp_path_factory):
     out = tmp_path_factory.mktemp("usd_newton") / "hover.usda"
     argv = ["--policy", "hover", "--num-envs", "2", "--duration", "0.5", "--fps", str(FPS_NEWTON), "--out", str(out)]
-    args = ex.parse_args([*argv, "--writer", "newton", "--spacing", str(SPACING), "--seed", "3", "--no-progress"])
-    frames, traj = ex.export(args)
+    args = parse_args([*argv, "--writer", "newton", "--spacing", str(SPACING), "--seed", "3", "--no-progress"])
+    frames, traj = export(args)
     return out, frames, traj
 
 
@@ -176,7 +178,7 @@ def test_newton_stage_shows_the_recorded_body_q(exported_newton):
 
     path, frames, traj = exported_newton
     stage = Usd.Stage.Open(str(path))
-    asset = read_asset(ex.DEFAULT_ASSET)
+    asset = read_asset(DEFAULT_ASSET)
     inst = _instances(stage)
     cache = UsdGeom.XformCache()
     for i in range(2):
@@ -203,7 +205,7 @@ def test_newton_stage_shows_the_recorded_body_q(exported_newton):
 
 def test_bad_writer_is_a_one_line_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        ex.main(["--policy", "zero", "--out", str(tmp_path / "x.usda"), "--writer", "blender"])
+        main(["--policy", "zero", "--out", str(tmp_path / "x.usda"), "--writer", "blender"])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "--writer" in err and len(err.splitlines()) == 1
@@ -212,7 +214,7 @@ def test_bad_writer_is_a_one_line_error(tmp_path, capsys):
         (["--fps", "500"], "--fps must be at most the control rate"),
         (["--spacing", "-1"], "--spacing must be a finite number >= 0"),
     ):
-        assert ex.main(["--policy", "zero", "--out", str(tmp_path / "x.usda"), "--writer", "newton", *argv]) == 2
+        assert main(["--policy", "zero", "--out", str(tmp_path / "x.usda"), "--writer", "newton", *argv]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and expected in err and len(err.splitlines()) == 1
     assert not (tmp_path / "x.usda").exists()

@@ -7,8 +7,9 @@ import pytest
 
 import tasks
 from hopnewton import REPO_ROOT
+from hopnewton.apps.train import parse_args
 from hopnewton.rl.run_config import to_jsonable, with_current_names
-from hopnewton.rl.train_args import build_configs, parse_args
+from hopnewton.rl.train_args import build_configs
 
 MODELS = REPO_ROOT / "models"
 

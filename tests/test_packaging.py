@@ -38,7 +38,8 @@ def test_the_installed_package_finds_its_asset_models_and_writes_under_the_worki
         installed,
         "import json, hopnewton, tasks\n"
         "from hopnewton.physics.asset import read_asset\n"
-        "from hopnewton.rl.train import default_init, parse_args\n"
+        "from hopnewton.apps.train import parse_args\n"
+        "from hopnewton.rl.train_args import default_init\n"
         "a = read_asset(hopnewton.DEFAULT_ASSET)\n"
         "init = default_init(parse_args(['--task', 'hop_forward']), 'cpu')\n"
         "print(json.dumps({'pkg': hopnewton.__file__, 'asset': str(hopnewton.DEFAULT_ASSET), 'init': init,\n"

@@ -120,7 +120,8 @@ def test_aot_cache_compiles_an_env_module_for_the_gpu_on_this_cpu(tmp_path):
 def test_s5_overrides_apply_to_the_default():
     """Sweep s5's candidates are override sets on today's tasks/hop_forward.py; each builds a config that differs from
     the task's only in the PPO update counts it names."""
-    from hopnewton.rl.train_args import build_configs, parse_args
+    from hopnewton.apps.train import parse_args
+    from hopnewton.rl.train_args import build_configs
     from hopnewton.tools.sweep import load_sweep
 
     sweep = load_sweep(SWEEP / "s5" / "sweep.toml")

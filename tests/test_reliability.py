@@ -10,10 +10,9 @@ from pathlib import Path
 import pytest
 
 from hopnewton import DEFAULT_ASSET, REPO_ROOT
+from hopnewton.apps import evaluate as ev
 from hopnewton.apps import export_policy as xp
-from hopnewton.eval import evaluate as ev
-from hopnewton.eval.settings import parse_args
-from hopnewton.eval.usd import writer as xu
+from hopnewton.apps import export_usd as xu
 from hopnewton.tools import benchmark as bench
 from hopnewton.tools import fuzz
 from hopnewton.tools import sensitivity as sens
@@ -62,18 +61,18 @@ def test_default_outputs_are_outside_docs():
         "benchmark": bench.parse_args(["--device", "cpu"]).out_dir,
         "sensitivity --json": sens.parse_args([]).json,
         "sensitivity --fig-dir": sens.parse_args([]).fig_dir,
-        "evaluate --out": parse_args(["--policy", "hover"]).out,
+        "evaluate --out": ev.parse_args(["--policy", "hover"]).out,
     }
     for name, path in defaults.items():
         assert path.is_relative_to(out), f"{name} defaults to {path}, not under out/"
         assert not path.exists(), f"{name} defaults to an existing {path}: a second run would be refused"
     assert bench.parse_args(["--device", "cpu", "--quick"]).out_dir.parent == out / "benchmarks" / "cpu"
     # two default evaluations never share a folder
-    first = parse_args(["--policy", "hover"]).out
+    first = ev.parse_args(["--policy", "hover"]).out
     made = [p for p in (first.parent.parent, first.parent) if not p.exists()]
     first.mkdir(parents=True)
     try:
-        assert parse_args(["--policy", "hover"]).out != first
+        assert ev.parse_args(["--policy", "hover"]).out != first
     finally:
         for p in (first, *reversed(made)):
             p.rmdir()

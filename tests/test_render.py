@@ -50,8 +50,8 @@ def test_camera_follows_the_hopper(renderer):
 
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])
 def test_evaluate_records_its_rollout(tmp_path, suffix):
+    from hopnewton.apps.evaluate import parse_args
     from hopnewton.eval import evaluate as ev
-    from hopnewton.eval.settings import parse_args
 
     video = tmp_path / f"clip{suffix}"
     args = parse_args(
@@ -77,7 +77,7 @@ def test_evaluate_records_its_rollout(tmp_path, suffix):
     ],
 )
 def test_bad_record_options_are_one_line(tmp_path, capsys, extra, message):
-    from hopnewton.eval.evaluate import main
+    from hopnewton.apps.evaluate import main
 
     extra = [str(tmp_path / e) if e.startswith("clip") else e for e in extra]
     argv = ["--policy", "hover", "--num-envs", "2", "--duration", "0.2", "--out", str(tmp_path / "o"), *extra]
@@ -103,7 +103,8 @@ def test_window_without_a_display_is_one_line_naming_the_way_out(tmp_path):
 
 
 def test_play_headless_runs_its_steps_at_the_command():
-    from hopnewton.eval.play import live, parse_args
+    from hopnewton.apps.play import parse_args
+    from hopnewton.eval.play import live
 
     ckpt = str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt")
     done = live(parse_args(["--checkpoint", ckpt, "--viewer", "null", "--duration", "0.5", "--vx", "0"]))
@@ -137,7 +138,8 @@ def test_arrow_keys_steer_once_per_press_inside_the_range():
 
 
 def test_exported_onnx_and_torchscript_play_as_the_checkpoint():
-    from hopnewton.eval.play import live, parse_args
+    from hopnewton.apps.play import parse_args
+    from hopnewton.eval.play import live
 
     exported = REPO_ROOT / "models" / "hop_in_place" / "exported"
     runs = {}

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from hopnewton.rl.train import main
+from hopnewton.apps.train import main
 
 
 def _run(tmp_path: Path, *extra: str) -> Path:
@@ -187,8 +187,9 @@ def test_cpu_default_starts_from_the_committed_hopping_policy(tmp_path, capsys):
 
     import tasks
     from hopnewton import REPO_ROOT
+    from hopnewton.apps.train import parse_args
     from hopnewton.env.env import HopEnv
-    from hopnewton.rl.train_args import default_init, parse_args
+    from hopnewton.rl.train_args import default_init
 
     run = _run(tmp_path, "--max-iterations", "1")  # _run passes --from-scratch
     assert json.loads((run / "config.json").read_text())["init_from"] is None
@@ -266,7 +267,7 @@ def test_overrides_reach_nested_and_frozen_configs():
 
 
 def test_overrides_may_sit_between_options():
-    from hopnewton.rl.train_args import parse_args
+    from hopnewton.apps.train import parse_args
 
     args = parse_args(["--num-envs", "8", "ppo.save_interval=5", "--run-name", "x", "env.reward.w_waste=0.3"])
     assert args.overrides == ["ppo.save_interval=5", "env.reward.w_waste=0.3"] and args.run_name == "x"
@@ -274,7 +275,8 @@ def test_overrides_may_sit_between_options():
 
 def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
     """Under torchrun each rank builds its env on cuda:LOCAL_RANK with seed + RANK (no GPU needed to check)."""
-    from hopnewton.rl.train_args import build_configs, parse_args
+    from hopnewton.apps.train import parse_args
+    from hopnewton.rl.train_args import build_configs
 
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("LOCAL_RANK", "1")

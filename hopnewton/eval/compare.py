@@ -12,8 +12,8 @@ from hopnewton.eval.evaluate import evaluate
 from hopnewton.eval.figures import FIGURES, fig_pitch_comparison, fig_power_comparison
 from hopnewton.eval.metrics import fmt_summary
 from hopnewton.eval.policies import PolicySource, resolve_policy
-from hopnewton.eval.rollout import EvalError, Trajectory
-from hopnewton.eval.settings import EvalArgs, check_args
+from hopnewton.eval.rollout import Trajectory
+from hopnewton.eval.settings import EvalArgs, EvalError, check_args
 from hopnewton.util.cli import first_line
 
 

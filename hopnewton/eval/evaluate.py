@@ -66,7 +66,6 @@ from hopnewton.eval.settings import (
     check_args,
     check_size,
     control_steps,
-    parse_args,
     size_label,
 )
 
@@ -378,32 +377,3 @@ def mode_summary_line(metrics: dict, out: Path) -> str | None:
             f"({sum(st['settled'])} of {len(st['settled'])} envs settled)"
         )
     return None
-
-
-def main(argv: list[str] | None = None) -> int:
-    from hopnewton import quiet_warp
-    from hopnewton.physics.asset import AssetError
-    from hopnewton.util.cli import run_cli
-    from hopnewton.util.outputs import OutputError, check_output_dir
-
-    def body():
-        args = parse_args(argv)
-        check_output_dir(args.out, args.overwrite)
-        quiet_warp()
-        if args.compare:
-            from hopnewton.eval.compare import compare
-
-            print(compare(args), end="")
-            print(f"[hopnewton] wrote {args.out / 'comparison.md'}")
-        else:
-            metrics = evaluate(args)
-            print(f"[hopnewton] {metrics['policy']['label']}: {summary_line(metrics)}")
-            mode_line = mode_summary_line(metrics, args.out)
-            if mode_line:
-                print(f"[hopnewton] {mode_line}")
-            print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
-            if "video" in metrics:
-                v = metrics["video"]
-                print(f"[hopnewton] wrote {v['path']}: env {v['env']}, {v['frames']} frames at {v['fps']:g} fps")
-
-    return run_cli(body, (EvalError, AssetError, OutputError))

@@ -11,13 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-GRID_SPEEDS = (0.0, 0.5, 1.0, 1.5, 2.0)  # v_x,cmd [m/s]
-GRID_HEIGHTS = (0.35, 0.5, 0.65)  # z_tgt [m]
+from hopnewton.eval.settings import MIN_HOP_HZ
+
 VX_TOL = 0.1  # |vx_mean - v_x,cmd| target of a cell [m/s]
 VX_TOL_FAST = 0.15  # ... at v_x,cmd >= FAST_SPEED
 FAST_SPEED = 2.0
 APEX_TOL = 0.05  # apex_height_error target [m]
-MIN_HOP_HZ = 1.0  # a cell "hops" at this hop frequency or more
 SETTLE_WINDOW_S = 0.5  # about one hop: the sliding average of v_x a settle time is judged on
 SETTLE_TOL = 0.1  # [m/s]
 

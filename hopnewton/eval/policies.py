@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopnewton.eval.rollout import EvalError
+from hopnewton.eval.settings import EvalError
 from hopnewton.util.cli import first_line
 
 BUILTIN_POLICIES = ("zero", "hover")

@@ -12,24 +12,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hopnewton.eval.settings import EvalError
 from hopnewton.rl.run_config import run_env_config
 from hopnewton.util.cli import first_line
 
 if TYPE_CHECKING:
     from hopnewton.eval.policies import Policy, PolicySource
     from hopnewton.eval.settings import EvalArgs
-
-RECORD_BYTES_PER_ENV_STEP = 400
-"""Host bytes one env's control step costs a rollout: ~185 B recorded (:class:`Trajectory`: 8 state and 9 step
-arrays of float32, the commands in float64), held twice while ``np.stack`` joins the per-step copies."""
-
-
-BODY_Q_BYTES_PER_ENV_STEP = 112
-"""And with ``body_q`` (2 x 7 float32, twice)."""
-
-
-class EvalError(RuntimeError):
-    """A user error: printed as one line, exit status 2."""
 
 
 def restitution_to_dampratio(e: float) -> float:

@@ -18,7 +18,9 @@ import os
 import platform
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hopnewton import REPO_ROOT, quiet_warp
 from hopnewton.rl.resume import continuation, whole_record
@@ -31,12 +33,13 @@ from hopnewton.rl.train_args import (
     check_log_root,
     check_size,
     default_init,
-    final_checkpoint,
     make_log_dir,
     max_iterations,
-    parse_args,
 )
 from hopnewton.util.cli import first_line
+
+if TYPE_CHECKING:
+    from hopnewton.env.config import EnvConfig
 
 
 def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
@@ -152,8 +155,11 @@ def cpu_threads(environ=os.environ, cpu_count=os.cpu_count, loadavg=os.getloadav
     return max(1, min(cores, int(cores - busy + 0.5)))
 
 
-def train(args: TrainArgs) -> Path | None:
-    """One training run. Everything that can be checked is checked before the run directory is made."""
+def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] | None = None) -> Path | None:
+    """One training run. Everything that can be checked is checked before the run directory is made.
+
+    ``final_eval(log_dir, task, env_cfg)``, when given and ``args.final_eval`` is on, looks at the saved and exported
+    run last (the entry point passes :func:`hopnewton.apps.train.final_summary`); its failure is one printed line."""
     env_cfg, ppo_cfg = build_configs(args)
     iterations = max_iterations(args, env_cfg.device)
     check_size(env_cfg.num_envs, env_cfg.device, ppo_cfg["num_steps_per_env"])
@@ -242,9 +248,9 @@ def train(args: TrainArgs) -> Path | None:
         record = whole_record(record, cont)
         (log_dir / "record.json").write_text(json.dumps(record, indent=2))
         print(f"[hopnewton] exported {paths['jit']} and {paths['onnx']}", flush=True)
-        if args.final_eval:
+        if args.final_eval and final_eval is not None:
             try:
-                final_summary(log_dir, args.task, env_cfg)
+                final_eval(log_dir, args.task, env_cfg)
             except Exception as exc:  # the run is saved and exported; a failed look at it must not hide that
                 print(f"[hopnewton] the final evaluation failed ({first_line(exc)})", flush=True)
     return log_dir
@@ -269,60 +275,3 @@ def portable_path(path) -> str:
         return str(p.relative_to(DATA_ROOT))
     except ValueError:
         return str(p)
-
-
-# The short evaluation at the end of every run: envs and seconds (the command: 1 m/s and 0.4 m, clamped into the
-# task's ranges), and the hop rate from which a policy counts as hopping.
-FINAL_EVAL_ENVS, FINAL_EVAL_S = 4, 5.0
-MIN_HOP_HZ = 1.0
-
-
-def final_summary(log_dir: Path, task: str, env_cfg) -> dict:
-    """Evaluate the run's final policy briefly (FINAL_EVAL_ENVS envs x FINAL_EVAL_S s on the training device) and
-    print one line: power, v_x against the command, apex error, hops per second, falls, whether it hops; then
-    the commands to evaluate and export it."""
-    from hopnewton.eval import evaluate
-
-    vx = min(max(1.0, env_cfg.vx_cmd_range[0]), env_cfg.vx_cmd_range[1])
-    z = min(max(0.4, env_cfg.z_tgt_range[0]), env_cfg.z_tgt_range[1])
-    ckpt = final_checkpoint(log_dir)
-    out = log_dir / "final_eval"
-    argv = ["--checkpoint", str(ckpt), "--vx", f"{vx:g}", "--z", f"{z:g}", "--num-envs", str(FINAL_EVAL_ENVS)]
-    argv += ["--duration", f"{FINAL_EVAL_S:g}", "--device", env_cfg.device, "--no-figures", "--no-progress"]
-    with contextlib.redirect_stdout(io.StringIO()):
-        metrics = evaluate.evaluate(evaluate.parse_args([*argv, "--out", str(out)]))
-    metrics.pop("_trajectory", None)
-    (out / "trajectory.npz").unlink(missing_ok=True)
-
-    def mean(key):
-        return metrics[key]["mean"]
-
-    def fmt(v, f):
-        return "-" if v is None else format(v, f)
-
-    falls = int(sum(metrics["falls"]["per_env"]))
-    hz = mean("hop_frequency_hz") or 0.0
-    hops = hz >= MIN_HOP_HZ and falls == 0
-    print(
-        f"[hopnewton] final policy, {FINAL_EVAL_ENVS} envs x {FINAL_EVAL_S:g} s at v_x,cmd {vx:g} m/s, z_tgt {z:g} m: "
-        f"power {fmt(mean('mean_power_w'), '.2f')} W | v_x {fmt(mean('vx_mean'), '.2f')} m/s (cmd {vx:g}) | "
-        f"apex error {fmt(mean('apex_height_error'), '.3f')} m | {hz:.2f} hops/s | falls {falls} | "
-        + ("it hops" if hops else f"it does NOT hop (needs >= {MIN_HOP_HZ:g} hops/s and no falls)"),
-        flush=True,
-    )
-    print(
-        f"[hopnewton] evaluate: python scripts/evaluate.py --checkpoint {ckpt} --vx {vx:g} --z {z:g} --num-envs 16"
-        + ("" if env_cfg.device == "cpu" else f" --device {env_cfg.device}")
-        + "\n"
-        f"[hopnewton] USD:      python scripts/export_usd.py --checkpoint {ckpt} --out {log_dir / 'hop.usda'}\n"
-        f"[hopnewton] export:   {log_dir / 'exported'} (TorchScript, ONNX); python scripts/export_policy.py {ckpt}",
-        flush=True,
-    )
-    return {"hops": hops, "metrics": metrics}
-
-
-def main(argv: list[str] | None = None) -> int:
-    from hopnewton.physics.asset import AssetError
-    from hopnewton.util.cli import run_cli
-
-    return run_cli(lambda: train(parse_args(argv)), (TrainError, AssetError))

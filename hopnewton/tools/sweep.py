@@ -111,7 +111,7 @@ def check_candidate_config(sweep: Sweep, cand: Candidate, tree: Path) -> None:
     """Build the candidate's configs in its tree (a subprocess, so its tasks/ is the one imported): a task file that
     does not load or an override that does not apply is a SweepError before anything trains."""
     code = (
-        "import sys; from hopnewton.rl.train import build_configs, parse_args\n"
+        "import sys; from hopnewton.apps.train import parse_args; from hopnewton.rl.train_args import build_configs\n"
         "build_configs(parse_args(sys.argv[1:]))\n"
     )
     argv = ["--task", sweep.task, "--device", "cpu", *cand.overrides]

@@ -26,18 +26,14 @@ no dangling relationship to the asset's /World/Looks material.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hopnewton import DEFAULT_ASSET
-from hopnewton.eval.policies import BUILTIN_POLICIES
-from hopnewton.eval.rollout import EvalError, Trajectory
-from hopnewton.eval.settings import EvalArgs
-from hopnewton.physics.sim import SimConfig
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.eval.rollout import Trajectory
+from hopnewton.eval.settings import EvalError
 
 _PHYSICS_PREFIXES = ("physics:", "mjc:", "newton:", "material:binding")
 TRAIL_WIDTH_M = 0.004
@@ -357,163 +353,3 @@ def render_still(frames: SampledFrames, asset_path: Path, path: Path, title: str
     top.set_title("top view, all envs side by side as in the stage (dot: last frame)", fontsize=9)
     fig.savefig(path, dpi=120)
     plt.close(fig)
-
-
-# -------------------------------------------------------------------------------------------------- CLI
-
-
-@dataclass
-class ExportArgs:
-    """What one ``scripts/export_usd.py`` call does."""
-
-    checkpoint: str | None
-    policy: str | None
-    out: Path
-    task: str | None = None
-    num_envs: int = 2
-    duration_s: float = 5.0
-    fps: float = 60.0
-    vx: float | None = None
-    z: float | None = None
-    seed: int = 0
-    device: str = "cpu"
-    spacing_m: float = 0.5
-    """Sideways (y) distance between envs [m]."""
-    still: Path | None = None
-    """PNG still (default: next to the USD file, <stem>_still.png); 'none' to skip."""
-    allow_out_of_range: bool = False
-    progress: bool = True
-    overwrite: bool = False
-    """Replace an existing ``out`` / ``still``; without it an existing file is refused."""
-    writer: str = "hopnewton"
-    """``hopnewton`` (authored prims, this module) or ``newton`` (Newton's ViewerUSD, ``export_usd_newton``)."""
-
-
-def parse_args(argv: list[str] | None = None) -> ExportArgs:
-    p = ArgumentParser(description="Roll out a policy and write a time-sampled USD stage (+ a PNG still).")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="model_*.pt, exported policy.pt, or a run directory")
-    src.add_argument("--policy", choices=BUILTIN_POLICIES, help="built-in baseline: zero (passive) or hover")
-    p.add_argument("--out", type=Path, required=True, help="output .usda (text), .usdc or .usd (binary)")
-    p.add_argument("--task", help="task for the env config (default: the checkpoint's, else hop_forward)")
-    p.add_argument("--num-envs", type=int, default=2)
-    p.add_argument("--duration", dest="duration_s", metavar="S", type=float, default=5.0, help="seconds (default 5)")
-    p.add_argument("--fps", type=float, default=60.0, help="frames per second = timeCodesPerSecond (default 60)")
-    p.add_argument("--vx", type=float, help="commanded forward speed [m/s] (default 1.5)")
-    p.add_argument("--z", type=float, help="target apex height [m] (default 0.4)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
-    p.add_argument(
-        "--spacing", dest="spacing_m", metavar="M", type=float, default=0.5, help="envs' y distance [m] (default 0.5)"
-    )
-    p.add_argument("--still", help="PNG still path (default <out stem>_still.png; 'none' to skip)")
-    p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
-    p.add_argument("--no-progress", dest="progress", action="store_false")
-    p.add_argument("--overwrite", action="store_true", help="replace --out and --still if they exist")
-    writer_help = "who writes the hopper: hopnewton (the asset's prims, default) or newton (Newton's ViewerUSD)"
-    p.add_argument("--writer", choices=WRITERS, default="hopnewton", help=writer_help)
-    a = vars(p.parse_args(argv))  # dests are ExportArgs' fields
-    still = a.pop("still")
-    still = None if still == "none" else Path(still) if still else a["out"].with_name(a["out"].stem + "_still.png")
-    return ExportArgs(**a, still=still)
-
-
-def check_outputs(args: ExportArgs) -> None:
-    """The stage and the still can be written (and may be replaced), before anything is rolled out; EvalError."""
-    from hopnewton.util.outputs import OutputError, check_output_file
-
-    if args.out.suffix not in (".usd", ".usda", ".usdc"):
-        raise EvalError(f"--out must end in .usd, .usda or .usdc, got {args.out.name}")
-    if args.still is not None and args.still.suffix.lower() not in STILL_SUFFIXES:
-        raise EvalError(f"--still must end in {', '.join(STILL_SUFFIXES)} (or be 'none'), got {args.still.name}")
-    if args.still is not None and args.still.resolve() == args.out.resolve():
-        raise EvalError("--still and --out name the same file")
-    if not 0 <= args.seed < 2**31:
-        raise EvalError(f"--seed must be in [0, 2^31), got {args.seed}")
-    try:
-        check_output_file(args.out, args.overwrite, "--out")
-        if args.still is not None:
-            check_output_file(args.still, args.overwrite, "--still")
-    except OutputError as exc:
-        raise EvalError(str(exc)) from None
-
-
-def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
-    """Roll out (as ``evaluate`` does: fixed command, no randomization) and write the stage and the still."""
-    import torch
-
-    from hopnewton.eval import evaluate as ev
-    from hopnewton.eval.policies import make_policy, resolve_policy
-    from hopnewton.eval.rollout import ProgressBar, build_env_config, make_env, rollout
-    from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, check_args, check_size, control_steps
-
-    check_outputs(args)
-    if not (args.fps > 0 and math.isfinite(args.fps)):
-        raise EvalError(f"--fps must be positive, got {args.fps}")
-    max_fps = 1.0 / SimConfig().control_dt_s  # frames show recorded control steps: more would repeat them
-    if args.fps > max_fps:
-        raise EvalError(f"--fps must be at most the control rate, {max_fps:g} Hz, got {args.fps:g}")
-    if not (args.spacing_m >= 0 and math.isfinite(args.spacing_m)):
-        raise EvalError(f"--spacing must be a finite number >= 0, got {args.spacing_m}")
-    eargs = EvalArgs(
-        checkpoint=args.checkpoint,
-        policy=args.policy,
-        task=args.task,
-        vx=args.vx,
-        z=args.z,
-        num_envs=args.num_envs,
-        duration_s=args.duration_s,
-        seed=args.seed,
-        device=args.device,
-        allow_out_of_range=args.allow_out_of_range,
-        out=args.out.parent,
-        figures=False,
-        progress=args.progress,
-    )
-    check_args(eargs)
-    source = resolve_policy(args.checkpoint or args.policy, args.task)
-    vx = ev._default_command(args.vx, DEFAULT_VX, source.vx_range)
-    z = ev._default_command(args.z, DEFAULT_Z, source.z_range)
-    ev.check_command("--vx", vx, source.vx_range, source, args.allow_out_of_range)
-    ev.check_command("--z", z, source.z_range, source, args.allow_out_of_range)
-    torch.manual_seed(args.seed)
-    env_cfg = build_env_config(source, eargs, args.num_envs, (vx, vx), z)
-    steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
-    check_size(args.num_envs, steps, args.device, record_body_q=True)
-    env = make_env(env_cfg, eargs)
-    policy = make_policy(source, env)
-    bar = ProgressBar(steps, f"{source.label} ", enabled=args.progress)
-    traj = rollout(env, policy, steps, np.full(args.num_envs, vx), np.full(args.num_envs, z), True, bar)
-    frames = sample_frames(traj, args.fps, args.spacing_m)
-    info = {"policy": source.label, "task": source.task, "vxCmd": vx, "zTgt": z, "seed": args.seed}
-    if args.writer == "newton":
-        from hopnewton.eval.usd.newton_writer import write_stage_newton
-
-        frames = write_stage_newton(frames, traj, args.out, env_cfg.sim.asset, info, args.spacing_m)
-    else:
-        write_stage(frames, traj, args.out, env_cfg.sim.asset, info)
-    if args.still is not None:
-        render_still(
-            frames,
-            env_cfg.sim.asset,
-            args.still,
-            f"{source.label}: v_x,cmd {vx:g} m/s, z_tgt {z:g} m, {args.duration_s:g} s (side view of Env_0)",
-        )
-    return frames, traj
-
-
-def main(argv: list[str] | None = None) -> int:
-    from hopnewton import quiet_warp
-    from hopnewton.physics.asset import AssetError
-    from hopnewton.util.cli import run_cli
-
-    def body():
-        args = parse_args(argv)
-        quiet_warp()
-        frames, _ = export(args)
-        n_frames, n = frames.body_pos.shape[:2]
-        print(f"[hopnewton] wrote {args.out} ({args.writer}): {n} envs, {n_frames} frames at {frames.fps:g} fps")
-        if args.still is not None:
-            print(f"[hopnewton] wrote {args.still}")
-
-    return run_cli(body, (EvalError, AssetError))

@@ -357,14 +357,12 @@ def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> di
     import tempfile
 
     from hopnewton.eval.evaluate import evaluate
-    from hopnewton.eval.settings import parse_args as eval_parse
+    from hopnewton.eval.settings import EvalArgs
     from hopnewton.tools.optimal.figures import policy_hops
 
     with tempfile.TemporaryDirectory(prefix="optimal_policy_") as out:  # the rollout's own outputs are not kept
-        eval_args = eval_parse(
-            ["--checkpoint", str(args.policy), "--num-envs", "1", "--duration", "6", "--vx", f"{vx:g}"]
-            + ["--z", f"{z:g}", "--device", args.device, "--no-figures", "--out", str(Path(out) / "eval")]
-        )
+        eval_args = EvalArgs(checkpoint=str(args.policy), num_envs=1, duration_s=6.0, vx=float(f"{vx:g}"),
+                             z=float(f"{z:g}"), device=args.device, figures=False, out=Path(out) / "eval")  # fmt: skip
         metrics = evaluate(eval_args)
     trace = policy_hops(metrics["_trajectory"], 0, period_s, 1)
     trace["mean_power_w"] = metrics["mean_power_w"]["mean"]

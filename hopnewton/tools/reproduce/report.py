@@ -103,7 +103,7 @@ def fig_wallclock(
     title: str = "Training episodes (the env's per-episode metrics), all tasks side by side on one device",
 ) -> None:
     """The target metrics of the training episodes against wall-clock, one line per run ({label: progress rows})."""
-    from hopnewton.eval.evaluate import _plt
+    from hopnewton.eval.figures import _plt
 
     plt = _plt()
     fig, axes = plt.subplots(1, len(CURVES), figsize=(4.2 * len(CURVES), 3.4))
@@ -144,7 +144,7 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
     from dataclasses import replace
 
     from hopnewton.eval.compare import compare
-    from hopnewton.eval.evaluate import EvalArgs
+    from hopnewton.eval.settings import EvalArgs
 
     runs = {t: Run(out, t) for t in tasks}
     figs = out / "figures" / "results"

@@ -113,7 +113,7 @@ def evaluations(task: str, size: Size, checkpoint: Path) -> dict[str, list[str]]
 def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None) -> None:
     """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``.
     What an earlier worker finished there (the training, evaluations that succeeded) is kept, not redone."""
-    from hopnewton.eval import evaluate
+    from hopnewton.apps.evaluate import main
     from hopnewton.tools.reproduce.tables import read_json
 
     task_dir = out / "tasks" / task
@@ -146,7 +146,7 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
         if eval_out.exists():
             shutil.rmtree(eval_out)  # a half-written evaluation of an earlier worker
         t0 = time.time()
-        rc = evaluate.main([*args, "--device", device, "--out", str(eval_out)])
+        rc = main([*args, "--device", device, "--out", str(eval_out)])
         status["evaluations"][name] = {
             "rc": rc,
             "out": str(eval_out.relative_to(out)),
@@ -161,8 +161,8 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
 
 
 def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None, status: dict) -> Path:
+    from hopnewton.apps.train import final_summary, parse_args
     from hopnewton.rl import train
-    from hopnewton.rl.train_args import parse_args
 
     # Only what places the output (and, for --quick, the toy size): device, seed and every setting are the defaults,
     # so the run's record.json shows the README's command. A non-default device or seed is passed on as given.
@@ -178,7 +178,7 @@ def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     if status.get("run_dir"):  # an earlier call stopped at its time limit: this one continues that training
         argv += ["--resume", str(final_checkpoint(out / status["run_dir"]))]
     t0 = time.time()
-    run_dir = train.train(parse_args(argv))
+    run_dir = train.train(parse_args(argv), final_eval=final_summary)  # as scripts/train.py runs it
     from hopnewton.tools.reproduce.tables import read_json
 
     record = read_json(run_dir / "record.json") or {}
@@ -359,7 +359,7 @@ def _worker_main(argv: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hopnewton.eval.rollout import EvalError
+    from hopnewton.eval.settings import EvalError
     from hopnewton.physics.asset import AssetError
     from hopnewton.rl.train_args import TrainError
     from hopnewton.util.cli import run_cli

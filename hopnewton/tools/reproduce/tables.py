@@ -7,7 +7,7 @@ import csv
 import json
 from pathlib import Path
 
-from hopnewton.rl.train import MIN_HOP_HZ
+from hopnewton.eval.settings import MIN_HOP_HZ
 
 PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
 
