@@ -427,8 +427,8 @@ def checkpoint(tmp_path_factory):
 
     import tasks
     from hopnewton.env.env import HopEnv
+    from hopnewton.rl.export import export_policy
     from hopnewton.rl.run_config import to_jsonable
-    from hopnewton.rl.train import export_policy
 
     run = tmp_path_factory.mktemp("run")
     env_cfg, ppo = tasks.load("hop_forward")

@@ -1,7 +1,7 @@
 """Checkpoint -> TorchScript + ONNX policy, behind ``scripts/export_policy.py``, with every input checked first.
 
 ``python scripts/export_policy.py RUN/model_N.pt [OUT_DIR] [--overwrite]`` writes ``policy.pt``, ``policy.onnx``
-and ``metadata.json`` (:func:`hopnewton.rl.train.export_policy`) into OUT_DIR, by default ``exported_<stem>/``
+and ``metadata.json`` (:func:`hopnewton.rl.export.export_policy`) into OUT_DIR, by default ``exported_<stem>/``
 beside the checkpoint. Before anything is written it checks, each failure one line and exit status 2: OUT_DIR
 can be created and is empty (or ``--overwrite``); the checkpoint is an rsl-rl checkpoint; the run's
 ``config.json`` is a JSON object with a known task, an env section that fits the task's ``EnvConfig`` and a PPO
@@ -10,8 +10,6 @@ section rsl-rl can build an actor from; and that actor takes the checkpoint's we
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 from pathlib import Path
 
@@ -38,8 +36,8 @@ def default_out_dir(checkpoint: Path) -> Path:
 def load_run(checkpoint: Path):
     """(checkpoint dict, config.json dict, EnvConfig) of a training run's checkpoint; ExportError if any is unfit."""
     import tasks
+    from hopnewton.rl.checkpoints import TrainError, check_checkpoint
     from hopnewton.rl.run_config import run_env_config
-    from hopnewton.rl.train_args import TrainError, check_checkpoint
 
     try:
         ckpt = check_checkpoint(str(checkpoint))
@@ -71,16 +69,14 @@ def rebuild_runner(checkpoint: Path, ckpt: dict, config: dict, env_cfg):
     """A one-env CPU OnPolicyRunner built from the run's config with the checkpoint's actor weights loaded."""
     from dataclasses import replace
 
-    from rsl_rl.runners import OnPolicyRunner
-
     from hopnewton import quiet_warp
     from hopnewton.env.env import HopEnv
+    from hopnewton.rl.checkpoints import build_runner
 
     quiet_warp()
     env = HopEnv(replace(env_cfg, num_envs=1, device="cpu"))
     try:
-        with contextlib.redirect_stdout(io.StringIO()):  # the runner prints its models
-            runner = OnPolicyRunner(env, config["ppo"], None, device="cpu")
+        runner = build_runner(env, config["ppo"], "cpu")
     except Exception as exc:  # rsl-rl raises KeyError, TypeError, ValueError ... for a malformed PPO section
         where = checkpoint.parent / "config.json"
         detail = f"{type(exc).__name__}: {_first_line(exc)}"
@@ -95,7 +91,7 @@ def rebuild_runner(checkpoint: Path, ckpt: dict, config: dict, env_cfg):
 
 def export(checkpoint: str | Path, out_dir: str | Path | None = None, overwrite: bool = False) -> dict[str, Path]:
     """Check everything, then export; returns the paths of the TorchScript ("jit") and ONNX ("onnx") files."""
-    from hopnewton.rl.train import export_policy
+    from hopnewton.rl.export import export_policy
     from hopnewton.util.outputs import check_output_dir
 
     checkpoint = Path(checkpoint)

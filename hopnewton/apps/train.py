@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 
 from hopnewton.eval.settings import MIN_HOP_HZ, EvalArgs
+from hopnewton.rl.checkpoints import TrainError, final_checkpoint
 from hopnewton.rl.train import train
-from hopnewton.rl.train_args import TrainArgs, TrainError, final_checkpoint
+from hopnewton.rl.train_args import TrainArgs
 from hopnewton.util.cli import ArgumentParser
 
 

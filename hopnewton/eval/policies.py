@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton.eval.settings import EvalError
+from hopnewton.rl.checkpoints import build_runner, latest
 from hopnewton.util.cli import first_line
 
 BUILTIN_POLICIES = ("zero", "hover")
@@ -87,9 +88,9 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
     path = Path(spec)
     if path.is_dir():
         exported = path / "exported" / "policy.pt"
-        models = sorted(path.glob("model_*.pt"), key=lambda p: int(re.sub(r"\D", "", p.stem) or 0))
-        if models:
-            path = models[-1]
+        model = latest(path)
+        if model is not None:
+            path = model
         elif exported.is_file():
             path = exported
         else:
@@ -124,7 +125,7 @@ def resolve_policy(spec: str, task: str | None = None) -> PolicySource:
     except Exception:  # not TorchScript: try an rsl-rl checkpoint
         pass
 
-    from hopnewton.rl.train_args import TrainError, check_checkpoint
+    from hopnewton.rl.checkpoints import TrainError, check_checkpoint
 
     try:
         ckpt = check_checkpoint(str(path))
@@ -213,14 +214,12 @@ def make_policy(source: PolicySource, env) -> Policy:
             warnings.simplefilter("ignore", DeprecationWarning)
             module = torch.jit.load(str(source.path), map_location=env.device).eval()
     else:
-        from rsl_rl.runners import OnPolicyRunner
-
         import tasks
 
         ppo_cfg = (source.run_config or {}).get("ppo") or tasks.load(source.task)[1]
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # the runner prints its model summary
-                runner = OnPolicyRunner(env, ppo_cfg, None, device=env.device)
+                runner = build_runner(env, ppo_cfg, env.device)
                 runner.load(str(source.path), map_location=env.device)
         except Exception as exc:
             raise EvalError(f"cannot rebuild the actor of {source.path}: {first_line(exc)}") from None

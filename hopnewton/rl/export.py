@@ -7,6 +7,11 @@ mapping in torch, and :class:`ThrottlePolicy` wraps an rsl-rl actor with it for 
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+from pathlib import Path
+
 import torch
 from torch import nn
 
@@ -44,3 +49,29 @@ def policy_metadata(task: str, env_cfg) -> dict:
         "vx_cmd_range": list(env_cfg.vx_cmd_range),
         "z_tgt_range": list(env_cfg.z_tgt_range),
     }
+
+
+def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
+    """TorchScript and ONNX policies: observation (.., 18) -> throttle (.., 4) in [0, 1]."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    actor = runner.alg.get_policy()
+    meta = policy_metadata(task, env_cfg)
+    jit_module = ThrottlePolicy(actor.as_jit()).to("cpu").eval()
+    scripted = torch.jit.script(jit_module)
+    jit_path = out_dir / "policy.pt"
+    scripted.save(str(jit_path), _extra_files={"metadata.json": json.dumps(meta)})
+    onnx_module = ThrottlePolicy(actor.as_onnx(verbose=False)).to("cpu").eval()
+    onnx_path = out_dir / "policy.onnx"
+    with contextlib.redirect_stdout(io.StringIO()):
+        torch.onnx.export(
+            onnx_module,
+            (torch.zeros(1, meta["obs_dim"]),),
+            str(onnx_path),
+            input_names=["obs"],
+            output_names=["throttle"],
+            dynamic_axes={"obs": {0: "batch"}, "throttle": {0: "batch"}},
+            opset_version=18,
+            dynamo=False,
+        )
+    (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2))
+    return {"jit": jit_path, "onnx": onnx_path}

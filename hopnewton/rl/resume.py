@@ -15,7 +15,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hopnewton.rl.train_args import TrainError
+from hopnewton.rl.checkpoints import TrainError
 
 PART_KEYS = ("command", "commit", "device_name", "start_iteration", "iterations", "wall_clock_s")
 PART_KEYS += ("stopped_by_time_limit", "finished")

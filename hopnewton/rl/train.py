@@ -10,9 +10,7 @@ with seed ``seed + RANK``; rsl-rl averages gradients over NCCL and only rank 0 l
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import io
 import json
 import os
 import platform
@@ -23,13 +21,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from hopnewton import REPO_ROOT, quiet_warp
+from hopnewton.rl.checkpoints import TrainError, build_runner, check_checkpoint, load_checkpoint
 from hopnewton.rl.resume import continuation, whole_record
 from hopnewton.rl.run_config import to_jsonable
 from hopnewton.rl.train_args import (
     TrainArgs,
-    TrainError,
     build_configs,
-    check_checkpoint,
     check_log_root,
     check_size,
     default_init,
@@ -40,36 +37,6 @@ from hopnewton.util.cli import first_line
 
 if TYPE_CHECKING:
     from hopnewton.env.config import EnvConfig
-
-
-def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
-    """TorchScript and ONNX policies: observation (.., 18) -> throttle (.., 4) in [0, 1]."""
-    import torch
-
-    from hopnewton.rl.export import ThrottlePolicy, policy_metadata
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    actor = runner.alg.get_policy()
-    meta = policy_metadata(task, env_cfg)
-    jit_module = ThrottlePolicy(actor.as_jit()).to("cpu").eval()
-    scripted = torch.jit.script(jit_module)
-    jit_path = out_dir / "policy.pt"
-    scripted.save(str(jit_path), _extra_files={"metadata.json": json.dumps(meta)})
-    onnx_module = ThrottlePolicy(actor.as_onnx(verbose=False)).to("cpu").eval()
-    onnx_path = out_dir / "policy.onnx"
-    with contextlib.redirect_stdout(io.StringIO()):
-        torch.onnx.export(
-            onnx_module,
-            (torch.zeros(1, meta["obs_dim"]),),
-            str(onnx_path),
-            input_names=["obs"],
-            output_names=["throttle"],
-            dynamic_axes={"obs": {0: "batch"}, "throttle": {0: "batch"}},
-            opset_version=18,
-            dynamo=False,
-        )
-    (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2))
-    return {"jit": jit_path, "onnx": onnx_path}
 
 
 def git_commit() -> str:
@@ -181,7 +148,6 @@ def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] 
     import torch
 
     quiet_warp()
-    from rsl_rl.runners import OnPolicyRunner
 
     from hopnewton.env.env import HopEnv
 
@@ -194,9 +160,8 @@ def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] 
     env = HopEnv(env_cfg)
     weights = args.resume or init_from
     if weights and world_size() == 1:  # a checkpoint of another shape fails here, before the run dir exists
-        with contextlib.redirect_stdout(io.StringIO()):
-            # a copy: the runner writes keys into its cfg (multi_gpu), which config.json must not record
-            probe = OnPolicyRunner(env, copy.deepcopy(ppo_cfg), None, device=env_cfg.device)
+        # a copy: the runner writes keys into its cfg (multi_gpu), which config.json must not record
+        probe = build_runner(env, copy.deepcopy(ppo_cfg), env_cfg.device)
         load_checkpoint(probe, weights, env_cfg.device)
     config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
     config["init_from"] = portable_path(init_from) if init_from else None
@@ -242,6 +207,8 @@ def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] 
             runner.save(str(log_dir / f"model_{runner.current_learning_iteration}.pt"))
             runner.logger.stop_logging_writer()
     if log_dir:
+        from hopnewton.rl.export import export_policy
+
         paths = export_policy(runner, log_dir / "exported", args.task, env_cfg)
         printer.write_csv(log_dir / "progress.csv")
         record = run_record(args, env_cfg, ppo_cfg, printer.done, time.time() - t_start, iterations, start, stopped)
@@ -254,16 +221,6 @@ def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] 
             except Exception as exc:  # the run is saved and exported; a failed look at it must not hide that
                 print(f"[hopnewton] the final evaluation failed ({first_line(exc)})", flush=True)
     return log_dir
-
-
-def load_checkpoint(runner, path: str, device: str, weights_only: bool = False) -> None:
-    """``runner.load`` (everything, or with ``weights_only`` the actor and critic) or TrainError when the
-    checkpoint does not fit this task's networks."""
-    load_cfg = {"actor": True, "critic": True} if weights_only else None
-    try:
-        runner.load(path, load_cfg=load_cfg, map_location=device)
-    except (RuntimeError, KeyError, ValueError) as exc:
-        raise TrainError(f"checkpoint {path} does not fit this task's networks: {first_line(exc)}") from None
 
 
 def portable_path(path) -> str:

@@ -11,12 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.rl.checkpoints import TrainError, final_checkpoint
 from hopnewton.rl.run_config import OverrideError, apply_override
-from hopnewton.util.cli import first_line
-
-
-class TrainError(RuntimeError):
-    """A user error: printed as one line, exit status 2."""
 
 
 @dataclass
@@ -221,27 +217,3 @@ def paper_reward(task: str):
     changed = {f.name: getattr(ablated, f.name) for f in dataclasses.fields(ablated) if f.name.startswith("w_")}
     changed = {k: v for k, v in changed.items() if v != getattr(base, k)}
     return dataclasses.replace(RewardConfig.paper(), **changed)
-
-
-def check_checkpoint(path: str) -> dict:
-    """Load a checkpoint on the CPU or raise TrainError; nothing is written."""
-    import torch
-
-    p = Path(path)
-    if not p.is_file():
-        raise TrainError(f"checkpoint not found: {p}")
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:
-        raise TrainError(f"cannot read checkpoint {p}: {first_line(exc)}") from None
-    if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
-        raise TrainError(f"{p} is not an rsl-rl checkpoint (no actor_state_dict)")
-    return ckpt
-
-
-def final_checkpoint(run_dir: Path) -> Path:
-    """The last ``model_<it>.pt`` of a run directory."""
-    ckpts = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
-    if not ckpts:
-        raise TrainError(f"no checkpoint in {run_dir}")
-    return ckpts[-1]

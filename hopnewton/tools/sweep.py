@@ -166,7 +166,7 @@ def _iteration(ckpt: Path) -> int:
 
 def last_checkpoint(cand_dir: Path, task: str) -> Path | None:
     """The candidate's latest checkpoint over its run folders (a resumed training writes a new folder per call)."""
-    from hopnewton.rl.train_args import final_checkpoint
+    from hopnewton.rl.checkpoints import final_checkpoint
 
     runs = [d for d in cand_dir.glob(f"{task}/*/") if any(d.glob("model_*.pt"))]
     return max((final_checkpoint(d) for d in runs), key=_iteration, default=None)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
-from hopnewton.rl.train_args import final_checkpoint
+from hopnewton.rl.checkpoints import final_checkpoint
 from hopnewton.util.cli import ArgumentParser
 
 HEADLINE = {"hop_in_place": (0.0, 0.4)}
@@ -361,7 +361,7 @@ def _worker_main(argv: list[str]) -> int:
 def main(argv: list[str] | None = None) -> int:
     from hopnewton.eval.settings import EvalError
     from hopnewton.physics.asset import AssetError
-    from hopnewton.rl.train_args import TrainError
+    from hopnewton.rl.checkpoints import TrainError
     from hopnewton.util.cli import run_cli
 
     argv = sys.argv[1:] if argv is None else argv

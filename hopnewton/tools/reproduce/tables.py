@@ -79,7 +79,7 @@ class Run:
         return self.dir / "eval" / name
 
     def checkpoint(self) -> Path | None:
-        from hopnewton.rl.train_args import final_checkpoint
+        from hopnewton.rl.checkpoints import final_checkpoint
 
         return final_checkpoint(self.run_dir) if self.run_dir else None
 
