@@ -528,7 +528,7 @@ def test_phase_rule_moves_the_arrival_to_the_fixed_points_phase():
     """The descent input puts the predicted arrival on the fixed point's phase: to the nearest such time (at most
     half a millisecond away), or a millisecond later where the nearest would need a negative descent input (clipped
     away on a descent without feed-forward); nothing where the descent input does not move the arrival."""
-    from hopnewton.tools.optimal.fixed_point import DESCENT, phase_rule
+    from hopnewton.tools.optimal.closed_loop import DESCENT, phase_rule
 
     arrival = {"ds": [0.0, 0.0, 0.0, 500.0], "dv": [0.0, 0.0, 0.3, 0.0, 0.0, 2.0], "v_star": 1.0}
     h = np.asarray(arrival["dv"])

@@ -22,7 +22,7 @@ def test_phase_rule_counts_the_start_past_the_apex():
     """A start with v_z < 0 (the hop's first millisecond past its apex) moves the predicted arrival by
     arrival["vz"] v_z, and the rule puts that arrival back on the fixed point's phase, by at most half a millisecond;
     without the key the rule is as before."""
-    from hopnewton.tools.optimal.fixed_point import DESCENT, phase_rule
+    from hopnewton.tools.optimal.closed_loop import DESCENT, phase_rule
 
     arrival = {"ds": [0.0, 0.0, 0.0, 500.0], "dv": [0.0, 0.0, 0.3, 0.0, 0.0, 2.0], "v_star": 1.0, "vz": 108.0}
     h = np.asarray(arrival["dv"])

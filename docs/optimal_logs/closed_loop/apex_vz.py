@@ -16,8 +16,8 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.tools.optimal.apex_hops import ApexHopper
-from hopnewton.tools.optimal.closed_loop import OUTPUT_SCALES, floor_cell, record_run
-from hopnewton.tools.optimal.fixed_point import DESCENT, evaluate_hops
+from hopnewton.tools.optimal.closed_loop import DESCENT, OUTPUT_SCALES, floor_cell, record_run
+from hopnewton.tools.optimal.fixed_point import evaluate_hops
 
 np.set_printoptions(linewidth=160, precision=2, suppress=True)
 rec = json.load(open(sys.argv[1]))

@@ -12,8 +12,8 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.tools.optimal.apex_hops import ApexHopper
-from hopnewton.tools.optimal.closed_loop import OUTPUT_SCALES, floor_cell, record_run
-from hopnewton.tools.optimal.fixed_point import evaluate_hops, phase_rule
+from hopnewton.tools.optimal.closed_loop import OUTPUT_SCALES, floor_cell, phase_rule, record_run
+from hopnewton.tools.optimal.fixed_point import evaluate_hops
 
 np.set_printoptions(linewidth=160, precision=3, suppress=True)
 rec = json.load(open(sys.argv[1]))

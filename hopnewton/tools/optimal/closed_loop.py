@@ -59,6 +59,11 @@ BRAKE_WINDOW = (-2, 4)
 """Control steps of the brake around the optimized hop's touchdown step (the rotor lag is 2.3 steps)."""
 
 
+DESCENT_SLACK = 0.05
+"""A descent input this far below zero is taken as zero by ``phase_rule`` (the arrival then off by at most
+0.05 ms) rather than moved a millisecond later."""
+
+
 @dataclass(frozen=True)
 class StrideGains:
     """How the stride controller trades the residuals against the size of its inputs."""
@@ -232,6 +237,31 @@ def phase_step(c: int, touchdown: float | None, touchdown_ref: float, interpolat
     return math.floor(touchdown_ref) + c - math.floor(touchdown)
 
 
+def descent_input(v_d: float, shift_ms: float, h_d: float) -> float:
+    """The descent input that moves the arrival by shift_ms, or by a millisecond more (the same phase) where that
+    would need a negative input: on a feed-forward that is zero in the descent, a negative one is clipped away."""
+    v = v_d + shift_ms / h_d
+    if v >= -DESCENT_SLACK:  # a float32 start a hair off s* must not move the arrival by a whole millisecond
+        return max(v, 0.0)
+    return v_d + (shift_ms + math.ceil(-v * h_d)) / h_d
+
+
+def phase_rule(arrival: dict, ds: np.ndarray, dv: np.ndarray, vz: float = 0.0) -> np.ndarray:
+    """The inputs dv (from v*) with the "descent" input changed so that the predicted arrival t* + G ds + H dv moves
+    to the nearest time of the fixed point's phase (t* + an integer number of ms): by at most half a millisecond, or
+    to the next one where the nearest would need a negative descent input (``descent_input``; ``arrival["v_star"]``: the
+    fixed point's descent input; ``arrival["vz"]``, where measured: the arrival's derivative by the start's v_z,
+    which ``vz`` moves it by). Unchanged where the descent input does not move the arrival."""
+    g, h = np.asarray(arrival["ds"]), np.asarray(arrival["dv"])
+    out = np.array(dv, np.float64)
+    if h[DESCENT] <= 0.0:
+        return out
+    shift = float(g @ ds + h @ dv) + float(arrival.get("vz", 0.0)) * vz  # predicted arrival - t* [ms]
+    v_star = float(arrival.get("v_star", 0.0))
+    out[DESCENT] = descent_input(v_star + out[DESCENT], round(shift) - shift, h[DESCENT]) - v_star
+    return out
+
+
 def _row(table: np.ndarray, k: float) -> np.ndarray:
     """Row k of a per-control-step table, linearly interpolated at a fractional k, zero past its end."""
     i = math.floor(k)
@@ -353,8 +383,6 @@ def stride_inputs(model: StrideModel, s: np.ndarray, gains: StrideGains) -> np.n
     if model.gain is not None:
         v = v_star - gains.feedback * (np.asarray(model.gain) @ ds)
         if model.arrival is not None:
-            from hopnewton.tools.optimal.fixed_point import phase_rule
-
             v = phase_rule(model.arrival, ds, v - v_star, float(s[4]) if len(s) > 4 else 0.0) + v_star
         return np.clip(v, -gains.max_input, gains.max_input)
     target = model.y_star - np.array([0.0, 0.0, 0.0, gains.apex_margin_m, 0.0])

@@ -40,7 +40,9 @@ from hopnewton.tools.optimal.closed_loop import (
     StrideModel,
     base_model,
     controlled_step,
+    descent_input,
     hop_outputs,
+    phase_rule,
 )
 from hopnewton.tools.optimal.problem import HopSolution
 from hopnewton.util.fields import check_numbers
@@ -54,9 +56,6 @@ target (wrapped to half a step) in ``phase_scale``; the leg's compression speed 
 in ``compression_speed_scale``; the power over the floor in ``power_scale_w`` (the last two 0 where their scale is)."""
 PERIODIC = 5
 """The first PERIODIC of FP_RESIDUALS are the periodicity residuals."""
-DESCENT_SLACK = 0.05
-"""A descent input this far below zero is taken as zero by ``phase_rule`` (the arrival then off by at most
-0.05 ms) rather than moved a millisecond later."""
 FP_GAINS = StrideGains(pitch=1.0, pitch_rate=0.1, roll_lean=0.5, interpolate=True)
 """The inner loops of the fixed-point path: the pitch loop 6.7x and 5x stiffer than ``StrideGains``'s (at the headline
 hop, the next apex then moves by under 1 unit for apex pitches within +-5 mrad away from the phase's jumps, where
@@ -198,7 +197,7 @@ def find_fixed_point(
         h_d = jac[iphase, 3 + DESCENT] * cfg.phase_scale  # [ms per input unit]
         if abs(r0[iphase]) * cfg.phase_scale > 0.2 and h_d > 0.0:  # far from the phase: move it alone
             p = p.copy()
-            p[3 + DESCENT] = _descent(p[3 + DESCENT], -r0[iphase] * cfg.phase_scale, h_d)
+            p[3 + DESCENT] = descent_input(p[3 + DESCENT], -r0[iphase] * cfg.phase_scale, h_d)
             continue
         p = _lm_step(hopper, solution, model, gains, p, r0, jac, s_opt, omega0, cfg)
         if p is None:
@@ -240,31 +239,6 @@ def _lm_step(hopper, solution, model, gains, p, r0, jac, s_opt, omega0, cfg) -> 
     costs = [float(np.sum(fp_residual(h, s, solution, cfg) ** 2)) for h, (s, _) in zip(hops, points, strict=True)]
     best = int(np.argmin(costs))
     return trials[best] if costs[best] < float(np.sum(r0**2)) else None
-
-
-def _descent(v_d: float, shift_ms: float, h_d: float) -> float:
-    """The descent input that moves the arrival by shift_ms, or by a millisecond more (the same phase) where that
-    would need a negative input: on a feed-forward that is zero in the descent, a negative one is clipped away."""
-    v = v_d + shift_ms / h_d
-    if v >= -DESCENT_SLACK:  # a float32 start a hair off s* must not move the arrival by a whole millisecond
-        return max(v, 0.0)
-    return v_d + (shift_ms + math.ceil(-v * h_d)) / h_d
-
-
-def phase_rule(arrival: dict, ds: np.ndarray, dv: np.ndarray, vz: float = 0.0) -> np.ndarray:
-    """The inputs dv (from v*) with the "descent" input changed so that the predicted arrival t* + G ds + H dv moves
-    to the nearest time of the fixed point's phase (t* + an integer number of ms): by at most half a millisecond, or
-    to the next one where the nearest would need a negative descent input (``_descent``; ``arrival["v_star"]``: the
-    fixed point's descent input; ``arrival["vz"]``, where measured: the arrival's derivative by the start's v_z,
-    which ``vz`` moves it by). Unchanged where the descent input does not move the arrival."""
-    g, h = np.asarray(arrival["ds"]), np.asarray(arrival["dv"])
-    out = np.array(dv, np.float64)
-    if h[DESCENT] <= 0.0:
-        return out
-    shift = float(g @ ds + h @ dv) + float(arrival.get("vz", 0.0)) * vz  # predicted arrival - t* [ms]
-    v_star = float(arrival.get("v_star", 0.0))
-    out[DESCENT] = _descent(v_star + out[DESCENT], round(shift) - shift, h[DESCENT]) - v_star
-    return out
 
 
 def fixed_point_model(

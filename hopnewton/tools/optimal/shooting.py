@@ -65,7 +65,7 @@ def _units(q: np.ndarray, qd: np.ndarray, duration_s: float, model: StrideModel)
 
 def _candidates(model: StrideModel, s: np.ndarray, inputs: list[np.ndarray]) -> list[np.ndarray]:
     """The inputs with the descent input set by the phase rule for the apex state s (STATE_NAMES and v_z)."""
-    from hopnewton.tools.optimal.fixed_point import phase_rule
+    from hopnewton.tools.optimal.closed_loop import phase_rule
 
     ds = s[:4] - model.s_star
     return [model.v_star + phase_rule(model.arrival, ds, v - model.v_star, float(s[4])) for v in inputs]
