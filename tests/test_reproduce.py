@@ -89,7 +89,8 @@ def test_a_training_stopped_by_its_time_limit_is_continued_not_restarted(tmp_pat
     not evaluate; --continue resumes its last checkpoint to the budget, and the record is of the whole training."""
     import dataclasses
 
-    from hopnewton.tools.reproduce.run import QUICK, ReproduceError, worker
+    from hopnewton.tools.reproduce.plan import QUICK
+    from hopnewton.tools.reproduce.run import ReproduceError, worker
     from hopnewton.tools.reproduce.tables import read_json
 
     size = dataclasses.replace(QUICK, train_args=("--num-envs", "4", "--max-iterations", "3", "--from-scratch"))

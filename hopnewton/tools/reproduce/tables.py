@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from hopnewton.eval.settings import MIN_HOP_HZ
+from hopnewton.tools.reproduce.plan import FULL, ROBUSTNESS, evaluations
 
 PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
 
@@ -107,8 +108,6 @@ def stopped_early(run: Run) -> bool:
 
 def _eval_cmd(run: Run, name: str) -> str:
     """The evaluate.py command of evaluation ``name``, on the committed checkpoint and the device it ran on."""
-    from hopnewton.tools.reproduce.run import FULL, evaluations
-
     args = evaluations(run.task, FULL, Path(run.model_path()))[name]
     args = [a for a in args if a != "--no-progress"]
     device = (read_json(run.dir.parent.parent / "reproduce.json") or {}).get("device", "cpu")
@@ -185,8 +184,6 @@ def robustness_table(run: Run) -> list[str]:
         "| change | command | power [W] | v_x [m/s] | apex error [m] | hops [Hz] | falls |",
         "|---|---|---|---|---|---|---|",
     ]
-    from hopnewton.tools.reproduce.run import ROBUSTNESS
-
     for name in ("headline", *ROBUSTNESS):
         m = run.eval(name)
         extra = " ".join(ROBUSTNESS.get(name, [])) or "none"
@@ -290,8 +287,6 @@ def targets(runs: dict[str, Run]) -> list[str]:
         None if drift is None else drift <= TARGETS["drift_per_5m"],
     )
     if fwd:
-        from hopnewton.tools.reproduce.run import ROBUSTNESS
-
         falls = [_falls(fwd.eval(name)) for name in ROBUSTNESS]
         hops = [_mean(fwd.eval(name), "hop_frequency_hz") for name in ROBUSTNESS]
         ok = None
