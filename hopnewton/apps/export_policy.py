@@ -13,20 +13,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import ArgumentParser, best_line
 
 
 class ExportError(ValueError):
     """A checkpoint or run config that cannot be exported: printed as one line, exit status 2."""
-
-
-def _first_line(exc: BaseException, prefer: tuple[str, ...] = ()) -> str:
-    """The line of ``exc``'s message that says the most (one with a ``prefer`` word, else the first)."""
-    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    if not lines:
-        return type(exc).__name__
-    best = next((line for line in lines if any(word in line for word in prefer)), lines[0])
-    return best[:300]
 
 
 def default_out_dir(checkpoint: Path) -> Path:
@@ -49,7 +40,7 @@ def load_run(checkpoint: Path):
     try:
         config = json.loads(config_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ExportError(f"cannot read {config_path}: {_first_line(exc)}") from None
+        raise ExportError(f"cannot read {config_path}: {best_line(exc)}") from None
     if not isinstance(config, dict):
         raise ExportError(f"{config_path} is not a JSON object")
     task = config.get("task")
@@ -61,7 +52,7 @@ def load_run(checkpoint: Path):
     try:
         env_cfg = run_env_config(task, config["env"])
     except (TypeError, ValueError, AttributeError) as exc:
-        raise ExportError(f"{config_path}: the env section does not fit task {task}: {_first_line(exc)}") from None
+        raise ExportError(f"{config_path}: the env section does not fit task {task}: {best_line(exc)}") from None
     return ckpt, config, env_cfg
 
 
@@ -79,12 +70,12 @@ def rebuild_runner(checkpoint: Path, ckpt: dict, config: dict, env_cfg):
         runner = build_runner(env, config["ppo"], "cpu")
     except Exception as exc:  # rsl-rl raises KeyError, TypeError, ValueError ... for a malformed PPO section
         where = checkpoint.parent / "config.json"
-        detail = f"{type(exc).__name__}: {_first_line(exc)}"
+        detail = f"{type(exc).__name__}: {best_line(exc)}"
         raise ExportError(f"the ppo section of {where} cannot build a runner: {detail}") from None
     try:
         runner.alg.load(ckpt, {"actor": True}, strict=True)
     except (RuntimeError, KeyError, ValueError) as exc:
-        detail = _first_line(exc, ("size mismatch", "Missing key", "Unexpected key"))
+        detail = best_line(exc, ("size mismatch", "Missing key", "Unexpected key"))
         raise ExportError(f"{checkpoint} does not fit the actor of its run's config.json: {detail}") from None
     return runner
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from hopnewton import REPO_ROOT, G
 from hopnewton.eval.rollout import Trajectory
+from hopnewton.physics.rotations import euler_zyx
 
 SCALAR_METRICS: tuple[str, ...] = (
     "mean_power_w",
@@ -37,15 +38,6 @@ SCALAR_METRICS: tuple[str, ...] = (
 
 
 EVENT_LISTS: tuple[str, ...] = ("touchdown_times", "liftoff_times", "apex_times", "apex_heights", "fall_times")
-
-
-def euler_zyx(quat_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Roll, pitch, yaw [rad] of the intrinsic Z-Y-X sequence (the paper's theta_x, theta_y, theta_z)."""
-    x, y, z, w = np.moveaxis(np.asarray(quat_xyzw, np.float64), -1, 0)
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
 
 
 def pitch_and_rate(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ FOOT_PATH = f"{HOPPER_PATH}/foot"
 LEG_JOINT_PATH = f"{HOPPER_PATH}/leg_joint"
 FOOT_COLLIDER_PATH = f"{FOOT_PATH}/foot_collider"
 NUM_ROTORS = 4
+BODIES_PER_WORLD = 2  # body, foot (import order of usd/hopper.usda)
 
 
 class AssetError(ValueError):

@@ -33,9 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from hopnewton.physics.asset import NUM_ROTORS as ASSET_NUM_ROTORS
 from hopnewton.util.fields import check_numbers
 
-NUM_ROTORS = wp.constant(4)
+NUM_ROTORS = wp.constant(ASSET_NUM_ROTORS)  # the asset's rotor count, as a constant of the kernels
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,8 @@ import numpy as np
 import warp as wp
 
 from hopnewton import DEFAULT_ASSET
-from hopnewton.physics.asset import HopperAsset, build_model, read_asset
+from hopnewton.physics.asset import BODIES_PER_WORLD, HopperAsset, build_model, read_asset
 
-BODIES_PER_WORLD = 2  # body, foot (import order of usd/hopper.usda)
 COORDS_PER_WORLD = 8  # free joint (7) + leg (1)
 DOFS_PER_WORLD = 7  # free joint (6) + leg (1)
 

@@ -36,9 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.tools.reproduce.plan import PAPER_HEADLINE
 
-HEADLINE = (1.5, 0.4)
-"""The paper's headline command (v_x,cmd [m/s], z_tgt [m])."""
 TREE_IGNORE = (".git", ".venv", "logs", "out", ".gpuwheels", ".gpujobs", "__pycache__", "*.egg-info", ".ruff_cache")
 
 
@@ -161,7 +160,7 @@ def _inside(path: Path, root: Path) -> Path | None:
 
 
 def _iteration(ckpt: Path) -> int:
-    return int(ckpt.stem.split("_")[1])  # model_<it>.pt, as train_args.final_checkpoint reads it
+    return int(ckpt.stem.split("_")[1])  # model_<it>.pt, as checkpoints.final_checkpoint reads it
 
 
 def last_checkpoint(cand_dir: Path, task: str) -> Path | None:
@@ -206,7 +205,7 @@ def train_command(sweep: Sweep, cand: Candidate, args, ckpt: Path | None) -> lis
 def eval_commands(ckpt: Path, cand_dir: Path, args) -> dict[str, list[str]]:
     base = [sys.executable, "scripts/evaluate.py", "--checkpoint", str(ckpt), "--duration", f"{args.eval_duration:g}"]
     base += ["--overwrite", "--no-progress", "--device", args.eval_device or args.device or "cpu"]
-    vx, z = HEADLINE
+    vx, z = PAPER_HEADLINE
     return {
         "headline": [*base, "--vx", f"{vx:g}", "--z", f"{z:g}", "--num-envs", "16", "--no-figures"]
         + ["--out", str(cand_dir / "eval_headline")],
@@ -320,7 +319,8 @@ def ranking_table(rows: list[dict], title: str) -> str:
         f"# {title}",
         "",
         "Ranked by grid cells meeting all targets, then grid falls, then headline power (scripts/sweep.py). "
-        f"Headline: v_x,cmd {HEADLINE[0]:g} m/s, z_tgt {HEADLINE[1]:g} m, 16 envs; grid: docs/EVALUATION.md.",
+        f"Headline: v_x,cmd {PAPER_HEADLINE[0]:g} m/s, z_tgt {PAPER_HEADLINE[1]:g} m, 16 envs; "
+        "grid: docs/EVALUATION.md.",
         "",
         "| rank | candidate | iterations | env-steps | train s | grid cells | grid falls | grid power [W] | "
         "headline power [W] | headline v_x [m/s] | headline apex err [m] | headline falls | recipe | command |",

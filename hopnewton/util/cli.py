@@ -14,10 +14,20 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
-def first_line(exc: BaseException) -> str:
-    """``Type: first line of the message`` (at most 200 characters of it), for one-line user errors."""
+def first_line(exc: BaseException, limit: int = 200) -> str:
+    """``Type: first line of the message`` (at most ``limit`` characters of it), for one-line user errors."""
     text = str(exc).strip()
-    return f"{type(exc).__name__}: {text.splitlines()[0][:200]}" if text else type(exc).__name__
+    return f"{type(exc).__name__}: {text.splitlines()[0][:limit]}" if text else type(exc).__name__
+
+
+def best_line(exc: BaseException, prefer: tuple[str, ...] = (), limit: int = 300) -> str:
+    """The line of ``exc``'s message that says the most (one with a ``prefer`` word, else the first), without the
+    type, at most ``limit`` characters."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if not lines:
+        return type(exc).__name__
+    best = next((line for line in lines if any(word in line for word in prefer)), lines[0])
+    return best[:limit]
 
 
 def run_cli(body: Callable[[], object], user_errors: tuple[type[BaseException], ...]) -> int:

@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.eval.metrics import euler_zyx
+from hopnewton.physics.rotations import euler_zyx
 from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
 from hopnewton.tools.optimal.closed_loop import controlled_step, floor_cell, record_run
 from hopnewton.tools.optimal.problem import RESIDUAL_SCALES

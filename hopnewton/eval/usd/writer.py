@@ -34,6 +34,7 @@ import numpy as np
 from hopnewton import DEFAULT_ASSET
 from hopnewton.eval.rollout import Trajectory
 from hopnewton.eval.settings import EvalError
+from hopnewton.physics.rotations import quat_rotate
 
 _PHYSICS_PREFIXES = ("physics:", "mjc:", "newton:", "material:binding")
 TRAIL_WIDTH_M = 0.004
@@ -246,12 +247,6 @@ def write_trail(stage, prim_path: str, frames: SampledFrames, env: int) -> None:
 # ------------------------------------------------------------------------------------------------ still
 
 
-def _quat_rotate(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    x, y, z, w = q_xyzw
-    u = np.array([x, y, z])
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
-
-
 def still_window(frames: SampledFrames, env: int = 0, max_travel_m: float = 1.4, max_s: float = 2.0) -> np.ndarray:
     """Frame indices of the close-up: the end of env ``env``'s longest reset-free stretch, at most
     ``max_travel_m`` of x travel and ``max_s`` seconds long."""
@@ -309,11 +304,11 @@ def render_still(frames: SampledFrames, asset_path: Path, path: Path, title: str
         alpha = 0.35 + 0.65 * j / max(snapshots - 1, 1)
         bp, bq = frames.body_pos[f, 0], frames.body_quat_xyzw[f, 0]
         fp = frames.foot_pos[f, 0]
-        corners = np.array([bp + _quat_rotate(bq, c) for c in box])
+        corners = np.array([bp + quat_rotate(bq, c) for c in box])
         ax.fill(corners[:, 0], corners[:, 2], color="0.2", alpha=alpha, lw=0)
         for r in asset.rotor_pos_b[[0, 1]]:  # rotors 0 and 1 hide 3 and 2 in the side view
-            c = bp + _quat_rotate(bq, r + np.array([0, 0, 0.012]))
-            d = _quat_rotate(bq, np.array([0.0225, 0, 0]))
+            c = bp + quat_rotate(bq, r + np.array([0, 0, 0.012]))
+            d = quat_rotate(bq, np.array([0.0225, 0, 0]))
             ax.plot([c[0] - d[0], c[0] + d[0]], [c[2] - d[2], c[2] + d[2]], color="tab:orange", lw=2, alpha=alpha)
         ax.plot([bp[0], fp[0]], [bp[2], fp[2]], color="0.5", lw=1.5, alpha=alpha)
         ax.add_patch(plt.Circle((fp[0], fp[2]), asset.foot_radius_m, color="k", alpha=alpha))

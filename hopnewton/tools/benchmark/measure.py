@@ -15,11 +15,11 @@ import traceback
 from collections.abc import Callable
 
 from hopnewton.tools.benchmark.config import GROUPS, MEASUREMENTS, RAW, BenchConfig
+from hopnewton.util.cli import first_line
 
 
 def _error_text(exc: BaseException) -> str:
-    lines = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {lines[0][:300] if lines else ''}".rstrip(": ")
+    return first_line(exc, 300).rstrip(": ")
 
 
 def _sync(device) -> None:

@@ -11,8 +11,8 @@ from collections.abc import Callable
 import numpy as np
 import warp as wp
 
-from hopnewton.eval.metrics import euler_zyx
 from hopnewton.physics.motor import MotorConfig, motor_params, motor_substep_kernel
+from hopnewton.physics.rotations import euler_zyx
 from hopnewton.physics.sim import HopperSim, SimConfig
 from hopnewton.tools.optimal.tape import CONTROL_MS, MOTOR_DT_S
 

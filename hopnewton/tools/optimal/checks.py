@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopnewton.eval.metrics import euler_zyx
+from hopnewton.physics.rotations import euler_zyx
 from hopnewton.tools.optimal.problem import HopSolution, gradient_check, to_params, weights
 from hopnewton.tools.optimal.replay import replay
 from hopnewton.tools.optimal.tape import HopTape, TapeConfig

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from hopnewton import G
-from hopnewton.eval.metrics import euler_zyx
+from hopnewton.physics.rotations import euler_zyx
 from hopnewton.tools.optimal.apex_hops import start_state
 from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
 from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, HopSolution, throttles

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopnewton.eval.metrics import euler_zyx, find_apexes
+from hopnewton.eval.metrics import find_apexes
+from hopnewton.physics.rotations import euler_zyx
 
 
 def policy_hops(traj, env: int, period_s: float, hops: int) -> dict:

@@ -34,7 +34,7 @@ RESIDUAL_NAMES = (
 
 @wp.func
 def pitch_of(q: wp.quat) -> float:
-    """theta_y of the intrinsic Z-Y-X Euler sequence [rad] (as :func:`hopnewton.eval.metrics.euler_zyx`)."""
+    """theta_y of the intrinsic Z-Y-X Euler sequence [rad] (as :func:`hopnewton.physics.rotations.euler_zyx`)."""
     return wp.asin(wp.clamp(2.0 * (q[3] * q[1] - q[2] * q[0]), -1.0, 1.0))
 
 

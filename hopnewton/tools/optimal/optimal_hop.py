@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import REPO_ROOT
+from hopnewton.eval.settings import GRID_HEIGHTS, GRID_SPEEDS
 from hopnewton.tools.optimal.floor_table import (
     command_line,
     continuation,
@@ -22,8 +23,6 @@ from hopnewton.tools.optimal.floor_table import (
     ramp_speeds,
 )
 
-GRID_SPEEDS = (0.0, 0.5, 1.0, 1.5, 2.0)
-GRID_HEIGHTS = (0.35, 0.5, 0.65)
 DEFAULT_OUT = REPO_ROOT / "out" / "optimal"
 
 

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
-from hopnewton.eval.metrics import euler_zyx
 from hopnewton.physics.motor import MotorConfig
+from hopnewton.physics.rotations import euler_zyx
 from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state, traces
 from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
 from hopnewton.tools.optimal.problem import RESIDUAL_SCALES, STATE_SCALES, HopSolution, throttles

@@ -8,11 +8,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z
+
 HEADLINE = {"hop_in_place": (0.0, 0.4)}
 """(v_x,cmd, z_tgt) of each task's headline evaluation; every other task: the paper's 1.5 m/s and 0.4 m."""
 
 
-PAPER_HEADLINE = (1.5, 0.4)
+PAPER_HEADLINE = (DEFAULT_VX, DEFAULT_Z)
 
 
 ROBUSTNESS = {

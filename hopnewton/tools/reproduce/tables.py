@@ -7,24 +7,22 @@ import csv
 import json
 from pathlib import Path
 
+from hopnewton.eval.grid import APEX_TOL, VX_TOL
 from hopnewton.eval.settings import MIN_HOP_HZ
-from hopnewton.tools.reproduce.plan import FULL, ROBUSTNESS, evaluations
+from hopnewton.tools.reproduce.plan import FULL, PAPER_HEADLINE, ROBUSTNESS, evaluations
 
 PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
 
 
 TARGETS = {
     "power_w": 2.0,
-    "vx_tol": 0.1,
-    "apex_tol": 0.05,
+    "vx_tol": VX_TOL,
+    "apex_tol": APEX_TOL,
     "settle_s": 2.0,
     "drift_per_5m": 0.1,
     "train_s": 600,
 }
 """The recipe issue's targets (below the paper's 3.32 W, aiming at 1.5 W; each training within 10 min, aiming at 5)."""
-
-
-PAPER_HEADLINE_VX = 1.5
 
 
 PULSE_RATIO = 2.0
@@ -255,7 +253,7 @@ def targets(runs: dict[str, Run]) -> list[str]:
         _fmt(p, 2, " W"),
         None if p is None else p <= TARGETS["power_w"],
     )
-    vx_cmd = PAPER_HEADLINE_VX
+    vx_cmd = PAPER_HEADLINE[0]
     add(
         f"headline v_x within {TARGETS['vx_tol']} m/s of {vx_cmd}",
         _fmt(vx),

@@ -12,6 +12,7 @@ import numpy as np
 import warp as wp
 
 from hopnewton import DEFAULT_ASSET
+from hopnewton.physics.asset import BODY_PATH, FOOT_COLLIDER_PATH, FOOT_PATH
 from hopnewton.tools.sensitivity.contact import (
     HopperInertia,
     _check_positive,
@@ -22,15 +23,6 @@ from hopnewton.tools.sensitivity.contact import (
     saltation_jacobian,
     saltation_matrix,
 )
-
-BODY_PATH = "/World/Hopper/body"
-
-
-FOOT_PATH = "/World/Hopper/foot"
-
-
-FOOT_COLLIDER_PATH = "/World/Hopper/foot/foot_collider"
-
 
 LEG_DOF = 6  # index of the prismatic leg in joint_qd (after the 6 FREE-joint dofs)
 
