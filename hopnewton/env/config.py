@@ -1,5 +1,5 @@
 """The hopping task's configuration, ``EnvConfig`` and its ``RandomizationConfig``: plain dataclasses that a task
-module builds without importing torch (tests/test_layers.py checks it). ``hopnewton.env.env`` re-exports both."""
+module builds without importing torch (tests/test_layers.py checks it)."""
 
 from __future__ import annotations
 

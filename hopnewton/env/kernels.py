@@ -1,7 +1,6 @@
 """The env's device-side pieces: the episode metric and termination-cause names, and the Warp kernels of one step
 (action mapping, terminations, rewards' non-finite guard, episode statistics, resets and command resampling, the
-critic's extra observations). :class:`hopnewton.env.env.HopEnv` launches them; ``hopnewton.env.env`` re-exports
-the names."""
+critic's extra observations). :class:`hopnewton.env.env.HopEnv` launches them."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """One evaluation rollout: the env set up for evaluation (commands pinned, randomization as asked), the policy
-stepped in it, and the :class:`Trajectory` it records. Split from ``hopnewton.eval.evaluate``, which re-exports it."""
+stepped in it, and the :class:`Trajectory` it records."""
 
 from __future__ import annotations
 

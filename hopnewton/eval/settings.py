@@ -1,5 +1,6 @@
-"""``scripts/evaluate.py``'s options: ``EvalArgs`` (one field per flag, and every default), the parser and the
-checks that need no policy. ``hopnewton.eval.evaluate`` re-exports them."""
+"""The settings of an evaluation: ``EvalArgs`` (one field per ``scripts/evaluate.py`` flag, and every default; the
+parser is :func:`hopnewton.apps.evaluate.parse_args`), the checks that need no policy, ``EvalError``, the record sizes,
+the grid constants and ``MIN_HOP_HZ``."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """``scripts/train.py``'s options and everything checked before a run starts: the configs it builds (task
-defaults, presets, ``key=value`` overrides), PPO numbers, sizes, the log root, checkpoints. ``hopnewton.rl.train``
-re-exports them."""
+defaults, presets, ``key=value`` overrides), PPO numbers, sizes, the log root. The parser is
+:func:`hopnewton.apps.train.parse_args`."""
 
 from __future__ import annotations
 

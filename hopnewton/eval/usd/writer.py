@@ -1,8 +1,8 @@
-"""Time-sampled USD export of a rollout, behind ``scripts/export_usd.py``, plus a matplotlib still of it.
+"""Time-sampled USD of a rollout, plus a matplotlib still of it (the command line: :mod:`hopnewton.apps.export_usd`).
 
 Two writers share the sampling (``sample_frames``), trail, metadata and still: ``--writer hopnewton`` (default,
-below) and ``--writer newton`` (``export_usd_newton``: Newton's ViewerUSD writes the hopper; its docstring says
-what stays by hand and why this writer stays the default).
+below) and ``--writer newton`` (:mod:`hopnewton.eval.usd.newton_writer`: Newton's ViewerUSD writes the hopper; its
+docstring says what stays by hand and why this writer stays the default).
 
 Default stage layout (Z up, metres, ``timeCodesPerSecond = framesPerSecond = fps``, time codes 0 .. F - 1)::
 
