@@ -100,9 +100,9 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
     import torch
 
     from hopnewton.eval import evaluate as ev
-    from hopnewton.eval.policies import make_policy, resolve_policy
+    from hopnewton.eval.policies import make_policy
     from hopnewton.eval.rollout import ProgressBar, build_env_config, make_env, rollout
-    from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, check_args, check_size, control_steps
+    from hopnewton.eval.settings import check_size, control_steps
 
     check_outputs(args)
     if not (args.fps > 0 and math.isfinite(args.fps)):
@@ -127,12 +127,7 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
         figures=False,
         progress=args.progress,
     )
-    check_args(eargs)
-    source = resolve_policy(args.checkpoint or args.policy, args.task)
-    vx = ev._default_command(args.vx, DEFAULT_VX, source.vx_range)
-    z = ev._default_command(args.z, DEFAULT_Z, source.z_range)
-    ev.check_command("--vx", vx, source.vx_range, source, args.allow_out_of_range)
-    ev.check_command("--z", z, source.z_range, source, args.allow_out_of_range)
+    source, vx, z = ev.single_command(eargs, args.checkpoint or args.policy)
     torch.manual_seed(args.seed)
     env_cfg = build_env_config(source, eargs, args.num_envs, (vx, vx), z)
     steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)

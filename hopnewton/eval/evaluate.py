@@ -106,6 +106,19 @@ def check_command(name: str, value: float, rng: tuple[float, float] | None, sour
     print(f"warning: {msg}", file=sys.stderr)
 
 
+def single_command(args: EvalArgs, spec: str) -> tuple[PolicySource, float, float]:
+    """The set-up that play and export_usd share with a single-command evaluation: the settings checked, the policy
+    ``spec`` resolved, and its command (v_x,cmd, z_tgt): ``args.vx`` / ``args.z``, else the defaults clamped into the
+    policy's training range, each refused (EvalError) or warned about outside that range."""
+    check_args(args)
+    source = resolve_policy(spec, args.task)
+    vx = _default_command(args.vx, DEFAULT_VX, source.vx_range)
+    z = _default_command(args.z, DEFAULT_Z, source.z_range)
+    check_command("--vx", vx, source.vx_range, source, args.allow_out_of_range)
+    check_command("--z", z, source.z_range, source, args.allow_out_of_range)
+    return source, vx, z
+
+
 @dataclass
 class CommandPlan:
     """The per-env commands of one evaluation, checked against the policy's training ranges."""

@@ -126,22 +126,17 @@ def live(args: PlayArgs) -> dict:
     import torch
 
     from hopnewton.eval import evaluate as ev
-    from hopnewton.eval.policies import make_policy, resolve_policy
+    from hopnewton.eval.policies import make_policy
     from hopnewton.eval.render import follow_camera
     from hopnewton.eval.rollout import PinnedCommands, build_env_config, make_env
-    from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, check_args, control_steps
+    from hopnewton.eval.settings import control_steps
 
     if args.viewer == "null" and args.duration_s is None:
         raise EvalError("--viewer null needs --duration")
     eargs = _eval_args(args, REPO_ROOT / "out" / "play", duration_s=args.duration_s or LIVE_EPISODE_S)
-    check_args(eargs)
-    source = resolve_policy(args.checkpoint, args.task)
+    source, vx, z = ev.single_command(eargs, args.checkpoint)
     vx_range = source.vx_range or (-math.inf, math.inf)
     z_range = source.z_range or (0.0, math.inf)
-    vx = ev._default_command(args.vx, DEFAULT_VX, source.vx_range)
-    z = ev._default_command(args.z, DEFAULT_Z, source.z_range)
-    ev.check_command("--vx", vx, source.vx_range, source, False)
-    ev.check_command("--z", z, source.z_range, source, False)
     torch.manual_seed(args.seed)
     env_vx = source.vx_range or (vx, vx)
     env_cfg = build_env_config(source, eargs, args.num_envs, env_vx, source.z_range or (z, z))
