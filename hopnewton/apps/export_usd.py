@@ -97,12 +97,9 @@ def check_outputs(args: ExportArgs) -> None:
 
 def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
     """Roll out (as ``evaluate`` does: fixed command, no randomization) and write the stage and the still."""
-    import torch
 
     from hopnewton.eval import evaluate as ev
-    from hopnewton.eval.policies import make_policy
-    from hopnewton.eval.rollout import ProgressBar, build_env_config, make_env, rollout
-    from hopnewton.eval.settings import check_size, control_steps
+    from hopnewton.eval.rollout import ProgressBar, rollout
 
     check_outputs(args)
     if not (args.fps > 0 and math.isfinite(args.fps)):
@@ -128,12 +125,7 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
         progress=args.progress,
     )
     source, vx, z = ev.single_command(eargs, args.checkpoint or args.policy)
-    torch.manual_seed(args.seed)
-    env_cfg = build_env_config(source, eargs, args.num_envs, (vx, vx), z)
-    steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
-    check_size(args.num_envs, steps, args.device, record_body_q=True)
-    env = make_env(env_cfg, eargs)
-    policy = make_policy(source, env)
+    env_cfg, steps, env, policy = ev.prepare(eargs, source, args.num_envs, (vx, vx), z, record_body_q=True)
     bar = ProgressBar(steps, f"{source.label} ", enabled=args.progress)
     traj = rollout(env, policy, steps, np.full(args.num_envs, vx), np.full(args.num_envs, z), True, bar)
     frames = sample_frames(traj, args.fps, args.spacing_m)

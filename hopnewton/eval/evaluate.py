@@ -119,6 +119,22 @@ def single_command(args: EvalArgs, spec: str) -> tuple[PolicySource, float, floa
     return source, vx, z
 
 
+def prepare(args: EvalArgs, source: PolicySource, num_envs: int, vx_range, z_range, record_body_q: bool | None):
+    """The rollout set-up that evaluate, play and export_usd share: torch seeded, the env config for ``num_envs`` envs
+    commanded within ``vx_range`` / ``z_range``, the control steps of ``args.duration_s``, the size checked with the
+    host recording of those steps (``record_body_q``: with ``body_q``; None: nothing recorded on the host, no check),
+    the env and the policy acting in it. Returns (env_cfg, num_steps, env, policy)."""
+    import torch
+
+    torch.manual_seed(args.seed)
+    env_cfg = build_env_config(source, args, num_envs, vx_range, z_range)
+    num_steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
+    if record_body_q is not None:
+        check_size(num_envs, num_steps, args.device, record_body_q, size_label(args))
+    env = make_env(env_cfg, args)
+    return env_cfg, num_steps, env, make_policy(source, env)
+
+
 @dataclass
 class CommandPlan:
     """The per-env commands of one evaluation, checked against the policy's training ranges."""
@@ -170,20 +186,13 @@ def evaluate(args: EvalArgs, source: PolicySource | None = None, record_body_q: 
 
     Returns the metrics dict (what metrics.json holds) plus ``"_trajectory"``, the :class:`Trajectory`.
     """
-    import torch
-
     check_args(args)
     source = source or resolve_policy(args.checkpoint or args.policy, args.task)
     plan = command_plan(args, source)
-    torch.manual_seed(args.seed)
     z_range = (float(plan.z_env.min()), float(plan.z_env.max()))
-    env_cfg = build_env_config(source, args, len(plan.vx_env), plan.vx_range, z_range)
-    num_steps = control_steps(args.duration_s, env_cfg.sim.control_dt_s)
     record_body_q = record_body_q or args.record is not None
-    check_size(len(plan.vx_env), num_steps, args.device, record_body_q, size_label(args))
     t_start = time.time()
-    env = make_env(env_cfg, args)
-    policy = make_policy(source, env)
+    env_cfg, num_steps, env, policy = prepare(args, source, len(plan.vx_env), plan.vx_range, z_range, record_body_q)
     vx_cmd = plan.vx_env
     if args.step is not None:
         v0, v1 = args.step

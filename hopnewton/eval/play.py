@@ -126,9 +126,8 @@ def live(args: PlayArgs) -> dict:
     import torch
 
     from hopnewton.eval import evaluate as ev
-    from hopnewton.eval.policies import make_policy
     from hopnewton.eval.render import follow_camera
-    from hopnewton.eval.rollout import PinnedCommands, build_env_config, make_env
+    from hopnewton.eval.rollout import PinnedCommands
     from hopnewton.eval.settings import control_steps
 
     if args.viewer == "null" and args.duration_s is None:
@@ -137,13 +136,10 @@ def live(args: PlayArgs) -> dict:
     source, vx, z = ev.single_command(eargs, args.checkpoint)
     vx_range = source.vx_range or (-math.inf, math.inf)
     z_range = source.z_range or (0.0, math.inf)
-    torch.manual_seed(args.seed)
-    env_vx = source.vx_range or (vx, vx)
-    env_cfg = build_env_config(source, eargs, args.num_envs, env_vx, source.z_range or (z, z))
+    env_vx, env_z = source.vx_range or (vx, vx), source.z_range or (z, z)
+    env_cfg, _, env, policy = ev.prepare(eargs, source, args.num_envs, env_vx, env_z, record_body_q=None)
     dt = env_cfg.sim.control_dt_s
     max_steps = None if args.duration_s is None else control_steps(args.duration_s, dt)
-    env = make_env(env_cfg, eargs)
-    policy = make_policy(source, env)
     viewer = make_viewer(args, max_steps)
     keys = KeyEdges(viewer) if args.viewer == "gl" else None
     commands = PinnedCommands(env, vx, z)
