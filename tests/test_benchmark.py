@@ -92,3 +92,13 @@ def test_nested_layers_are_timed_together_and_none_beats_the_one_it_contains(tmp
     assert {(c["outer"], c["inner"]) for c in checks} == pairs | {("solver_step", "mjwarp_step")}
     assert not [c for c in checks if c["violated"]], checks
     assert "## Nested layers" in (tmp_path / "benchmark.md").read_text()
+
+
+def test_the_report_names_the_commit_given_by_the_gpu_call(monkeypatch):
+    """A GPU host's copy of the tree carries a stale .git: the commit comes from $HOPNEWTON_COMMIT, as in training."""
+    from hopnewton.benchmark.report import _git
+
+    monkeypatch.setenv("HOPNEWTON_COMMIT", "4234dcb")
+    assert _git() == {"commit": "4234dcb", "dirty": None}
+    monkeypatch.delenv("HOPNEWTON_COMMIT")
+    assert _git()["commit"] not in (None, "4234dcb")

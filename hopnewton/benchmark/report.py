@@ -48,6 +48,11 @@ def _nvidia_smi() -> str | None:
 
 
 def _git() -> dict:
+    """The commit measured: $HOPNEWTON_COMMIT when set (a GPU host's copy of the tree has no .git of its own, or a
+    stale one), else the checkout's HEAD and whether tracked files differ from it."""
+    if os.environ.get("HOPNEWTON_COMMIT"):
+        return {"commit": os.environ["HOPNEWTON_COMMIT"], "dirty": None}
+
     def git(*args):
         try:
             out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10, check=False)
