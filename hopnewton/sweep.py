@@ -36,9 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.sweep_tables import HEADLINE, rank, ranking_table, seeds_table, summarize_seeds
 
-HEADLINE = (1.5, 0.4)
-"""The paper's headline command (v_x,cmd [m/s], z_tgt [m])."""
 TREE_IGNORE = (".git", ".venv", "logs", "out", ".gpuwheels", ".gpujobs", "__pycache__", "*.egg-info", ".ruff_cache")
 
 
@@ -48,9 +47,17 @@ class SweepError(RuntimeError):
 
 @dataclass
 class Candidate:
+    """One training of the sweep: a recipe (task file and/or overrides) with one seed. With ``seeds`` in the spec,
+    each [[candidate]] becomes one of these per seed, named ``<name>_s<seed>``; ``group`` is the spec's name."""
+
     name: str
     task_file: Path | None = None
     overrides: list[str] = field(default_factory=list)
+    seed: int = 0
+    group: str = ""
+
+    def __post_init__(self):
+        self.group = self.group or self.name
 
 
 @dataclass
@@ -58,6 +65,7 @@ class Sweep:
     task: str
     candidates: list[Candidate]
     path: Path
+    seeds: tuple[int, ...] = (0,)
 
 
 def load_sweep(path: Path) -> Sweep:
@@ -72,9 +80,17 @@ def load_sweep(path: Path) -> Sweep:
         ) from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep spec {path} is not valid TOML: {exc}") from None
-    unknown = set(spec) - {"task", "candidate"}
+    unknown = set(spec) - {"task", "candidate", "seeds"}
     if unknown:
-        raise SweepError(f"sweep spec {path}: unknown key(s) {', '.join(sorted(unknown))} (task, candidate)")
+        raise SweepError(f"sweep spec {path}: unknown key(s) {', '.join(sorted(unknown))} (task, seeds, candidate)")
+    seeds = spec.get("seeds", [0])
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 2**31 for x in seeds)
+        or len(set(seeds)) != len(seeds)
+    ):
+        raise SweepError(f"sweep spec {path}: seeds must be a list of distinct integers in [0, 2^31), got {seeds!r}")
     task = spec.get("task", "hop_forward")
     import tasks
 
@@ -103,8 +119,11 @@ def load_sweep(path: Path) -> Sweep:
         overrides = list(c.get("overrides", []))
         if not all(isinstance(o, str) and "=" in o for o in overrides):
             raise SweepError(f"candidate {name}: overrides must be strings key=value")
-        out.append(Candidate(name, task_file, overrides))
-    return Sweep(task, out, Path(path))
+        if seeds == [0]:  # one seed: the run is named as the candidate (the folders of s2-s5)
+            out.append(Candidate(name, task_file, overrides))
+        else:
+            out += [Candidate(f"{name}_s{k}", task_file, overrides, seed=k, group=name) for k in seeds]
+    return Sweep(task, out, Path(path), tuple(seeds))
 
 
 def check_candidate_config(sweep: Sweep, cand: Candidate, tree: Path) -> None:
@@ -197,6 +216,8 @@ def train_command(sweep: Sweep, cand: Candidate, args, ckpt: Path | None) -> lis
         cmd += ["--max-iterations", str(args.max_iterations)]
     if args.num_envs:
         cmd += ["--num-envs", str(args.num_envs)]
+    if cand.seed:
+        cmd += ["--seed", str(cand.seed)]
     if ckpt is not None:
         cmd += ["--resume", str(ckpt)]
     return cmd + cand.overrides
@@ -268,6 +289,8 @@ def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
 
     return {
         "name": cand.name,
+        "candidate": cand.group,
+        "seed": cand.seed,
         "checkpoint": str(_inside(ckpt, REPO_ROOT) or ckpt),
         "iterations": _iteration(ckpt) + 1,
         "env_steps": record.get("env_steps"),
@@ -306,44 +329,10 @@ def write_wallclock(sweep: Sweep, out: Path) -> Path | None:
     return path
 
 
-def rank(rows: list[dict]) -> list[dict]:
-    """Grid cells meeting all targets (more first), then fewer falls over the grid, then less headline power."""
-    return sorted(rows, key=lambda r: (-r["grid_cells_met"], r["grid_falls"], r["headline_power_w"] or 1e9))
-
-
-def ranking_table(rows: list[dict], title: str) -> str:
-    def f(x, d=2):
-        return "-" if x is None else f"{x:.{d}f}"
-
-    lines = [
-        f"# {title}",
-        "",
-        "Ranked by grid cells meeting all targets, then grid falls, then headline power (scripts/sweep.py). "
-        f"Headline: v_x,cmd {HEADLINE[0]:g} m/s, z_tgt {HEADLINE[1]:g} m, 16 envs; grid: docs/EVALUATION.md.",
-        "",
-        "| rank | candidate | iterations | env-steps | train s | grid cells | grid falls | grid power [W] | "
-        "headline power [W] | headline v_x [m/s] | headline apex err [m] | headline falls | recipe | command |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for i, r in enumerate(rows, 1):
-        recipe = r["task_file"] or ""
-        if r["overrides"]:
-            recipe += (" + " if recipe else "") + " ".join(r["overrides"])
-        steps = f"{r['env_steps'] / 1e6:.1f}M" if r["env_steps"] else "-"
-        lines.append(
-            f"| {i} | {r['name']} | {r['iterations']} | {steps} | {r['train_wall_s']:.0f} | "
-            f"{r['grid_cells_met']} of {r['grid_cells']} | {r['grid_falls']} | "
-            f"{f(r['grid_power_w'][0], 1)}-{f(r['grid_power_w'][1], 1)} | {f(r['headline_power_w'])} | "
-            f"{f(r['headline_vx'])} | {f(r['headline_apex_error'], 3)} | {r['headline_falls']} | {recipe or '-'} | "
-            f"`{r['command']}` |"
-        )
-    return "\n".join(lines) + "\n"
-
-
 def run_sweep(args) -> list[dict]:
     sweep = load_sweep(args.spec)
-    cands = [c for c in sweep.candidates if not args.only or c.name in args.only]
-    missing = set(args.only or []) - {c.name for c in sweep.candidates}
+    cands = [c for c in sweep.candidates if not args.only or c.name in args.only or c.group in args.only]
+    missing = set(args.only or []) - {c.name for c in sweep.candidates} - {c.group for c in sweep.candidates}
     if missing:
         raise SweepError(f"--only names no candidate of {args.spec}: {', '.join(sorted(missing))}")
     try:
@@ -386,7 +375,10 @@ def run_sweep(args) -> list[dict]:
     rows = rank([r for c in sweep.candidates if (r := candidate_row(sweep, c, args.out)) is not None])
     write_wallclock(sweep, args.out)
     (args.out / "ranking.json").write_text(json.dumps(rows, indent=1))
-    (args.out / "ranking.md").write_text(ranking_table(rows, f"Sweep {args.spec.name}"))
+    table = ranking_table(rows, f"Sweep {args.spec.name}")
+    if len(sweep.seeds) > 1:
+        table += "\n" + seeds_table(summarize_seeds(rows))
+    (args.out / "ranking.md").write_text(table)
     if not args.keep_trees and (args.out / "trees").exists():
         shutil.rmtree(args.out / "trees")
     return rows
@@ -415,11 +407,13 @@ def parse_args(argv: list[str] | None = None) -> SweepArgs:
     from hopnewton.cli import ArgumentParser
 
     p = ArgumentParser(description="Train candidate recipes side by side, evaluate each, rank them.")
-    p.add_argument("spec", type=Path, help="the sweep's TOML file (task, [[candidate]] name, task_file, overrides)")
+    p.add_argument(
+        "spec", type=Path, help="the sweep's TOML file (task, seeds, [[candidate]] name, task_file, overrides)"
+    )
     p.add_argument("--out", type=Path, required=True, help="candidates' runs, evaluations, ranking")
     p.add_argument("--device", help="training device, cpu or cuda:K (default: train.py's, CUDA when available)")
     p.add_argument("--eval-device", help="evaluation device (default: --device, else cpu)")
-    p.add_argument("--only", nargs="+", help="these candidates of the spec only")
+    p.add_argument("--only", nargs="+", help="these candidates of the spec only (a name, or name_sK for one seed)")
     p.add_argument("--parallel", type=int, default=2, help="jobs at once (default 2: one per core of a 2-core CPU)")
     p.add_argument("--threads", type=int, default=1, help="OMP_NUM_THREADS of each job (default 1)")
     p.add_argument("--time-limit-s", type=float, help="each training stops (saves, exports) after this; resume later")

@@ -17,7 +17,7 @@ LAYERS = {
     5: (  # the tools behind scripts/
         "train", "train_args", "export_policy", "evaluate", "eval_args", "rollout", "policies", "metrics",
         "figures", "compare", "evaluate_grid", "curves", "render", "play", "export_usd", "export_usd_newton", "report",
-        "report_tables", "reproduce", "resume", "benchmark", "sensitivity", "optimal", "fuzz", "sweep",
+        "report_tables", "reproduce", "resume", "benchmark", "sensitivity", "optimal", "fuzz", "sweep", "sweep_tables",
     ),
 }  # fmt: skip
 LAYER_OF = {name: layer for layer, names in LAYERS.items() for name in names}

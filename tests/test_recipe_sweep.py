@@ -131,3 +131,22 @@ def test_s5_overrides_apply_to_the_default():
         assert to_jsonable(env) == to_jsonable(base_env)
         changed = {k for k, v in _flat(ppo).items() if v != _flat(base_ppo)[k]}
         assert changed == {k.split("=")[0].removeprefix("ppo.") for k in c.overrides}, c.name
+
+
+@pytest.mark.parametrize(
+    ("name", "change"), [("r8_vel6", {"reward.w_vel_track": 6.0}), ("r9_sigma025", {"reward.sigma_v": 0.25})]
+)
+def test_s6_candidates_are_the_default_with_one_change(name, change):
+    """s6 (docs/runs/recipe_sweep/s6/) tests two ways of making the default track at speed: each is a drop-in task
+    file with one reward field changed and the default's budget, listed in the spec with two seeds."""
+    from hopnewton.sweep import load_sweep
+
+    c = _load(SWEEP / "s6" / "candidates" / f"{name}.py")
+    cfg = c.env_config()
+    cfg.validate()
+    assert _changed(cfg, hop_forward.env_config()) == change
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
+    sweep = load_sweep(SWEEP / "s6" / "sweep.toml")
+    assert sweep.seeds == (0, 1)
+    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}

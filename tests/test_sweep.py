@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from hopnewton import REPO_ROOT
-from hopnewton.sweep import SweepError, load_sweep, parse_args, rank, run_sweep, training_complete
+from hopnewton.sweep import SweepError, load_sweep, parse_args, run_sweep, training_complete
+from hopnewton.sweep_tables import rank
 
 CANDIDATE = REPO_ROOT / "docs" / "runs" / "recipe_sweep" / "s2" / "candidates" / "r3_curfast.py"
 
@@ -30,6 +31,10 @@ def _spec(tmp_path, text: str):
         ('[[candidate]]\nname = "a"\ntask_file = "nowhere.py"\n', "does not exist"),
         ('[[candidate]]\nname = "a"\noverrides = ["env.reward.w_waste"]\n', "key=value"),
         ('[[candidate]]\nname = "a"\nlr = 1\n', "unknown key(s) lr"),
+        ('seeds = [0, 0]\n[[candidate]]\nname = "a"\n', "distinct integers"),
+        ('seeds = [-1]\n[[candidate]]\nname = "a"\n', "distinct integers"),
+        ('seeds = []\n[[candidate]]\nname = "a"\n', "distinct integers"),
+        ('seeds = 3\n[[candidate]]\nname = "a"\n', "distinct integers"),
     ],
 )
 def test_a_bad_spec_is_one_clear_error(tmp_path, text, message):
@@ -71,6 +76,39 @@ def test_rank_orders_by_cells_then_grid_falls_then_headline_power():
         {"name": "falls", "grid_cells_met": 7, "grid_falls": 3, "headline_power_w": 1.0},
     ]
     assert [r["name"] for r in rank(rows)] == ["best", "cheap", "slow", "falls"]
+
+
+def test_seeds_make_one_training_per_candidate_and_seed(tmp_path):
+    """``seeds`` turns each candidate into one run per seed, named name_sK, whose command passes --seed K (none for
+    seed 0, the default); without it a candidate is one run of seed 0 under its own name."""
+    from hopnewton.sweep import train_command
+
+    sweep = load_sweep(_spec(tmp_path, 'seeds = [0, 3]\n[[candidate]]\nname = "a"\noverrides = ["x=1"]\n'))
+    assert [(c.name, c.group, c.seed, c.overrides) for c in sweep.candidates] == [
+        ("a_s0", "a", 0, ["x=1"]),
+        ("a_s3", "a", 3, ["x=1"]),
+    ]
+    args = parse_args([str(tmp_path / "sweep.toml"), "--out", str(tmp_path / "out")])
+    s0, s3 = (train_command(sweep, c, args, None) for c in sweep.candidates)
+    assert "--seed" not in s0 and s3[s3.index("--seed") + 1] == "3" and s3[-1] == "x=1"
+    (one,) = load_sweep(_spec(tmp_path, '[[candidate]]\nname = "a"\n')).candidates
+    assert (one.name, one.group, one.seed) == ("a", "a", 0)
+
+
+def test_the_seed_summary_ranks_candidates_by_their_mean_cells():
+    from hopnewton.sweep_tables import seeds_table, summarize_seeds
+
+    def row(cand, seed, cells, falls, power):
+        return dict(name=f"{cand}_s{seed}", candidate=cand, seed=seed, grid_cells=15, grid_cells_met=cells,
+                    grid_falls=falls, headline_power_w=power, headline_vx=1.4)  # fmt: skip
+
+    rows = [row("a", 0, 8, 1, 2.0), row("a", 1, 13, 0, 2.4), row("b", 0, 12, 0, 3.0), row("b", 1, 8, 5, 3.2)]
+    groups = summarize_seeds(rows)
+    assert [g["candidate"] for g in groups] == ["a", "b"]  # 10.5 against 10 cells
+    a = groups[0]
+    assert a["seeds"] == [0, 1] and a["grid_cells_met_range"] == [8, 13] and a["grid_falls"] == 1
+    assert a["grid_cells_met_mean"] == 10.5 and abs(a["headline_power_w_mean"] - 2.2) < 1e-12
+    assert "| 1 | a | 0, 1 | 10.5 of 15 (8-13) | 1 | 2.20 | 1.40 |" in seeds_table(groups)
 
 
 def test_a_tiny_sweep_trains_evaluates_ranks_and_resumes(tmp_path, capsys):
