@@ -134,11 +134,11 @@ def test_s5_overrides_apply_to_the_default():
 
 
 @pytest.mark.parametrize(
-    ("name", "change"), [("r8_vel6", {"reward.w_vel_track": 6.0}), ("r9_sigma025", {"reward.sigma_v": 0.25})]
+    ("name", "change"), [("r8_vel6", {"reward.w_vel_track": 6.0}), ("r10_bias02", {"curriculum.max_vx_bias": 0.2})]
 )
 def test_s6_candidates_are_the_default_with_one_change(name, change):
     """s6 (docs/runs/recipe_sweep/s6/) tests two ways of making the default track at speed: each is a drop-in task
-    file with one reward field changed and the default's budget, listed in the spec with two seeds."""
+    file with one field changed and the default's budget, listed in the spec with two seeds."""
     from hopnewton.sweep import load_sweep
 
     c = _load(SWEEP / "s6" / "candidates" / f"{name}.py")

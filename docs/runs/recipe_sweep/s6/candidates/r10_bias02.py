@@ -13,13 +13,15 @@ def ablation_base() -> EnvConfig:
 
 
 def env_config() -> EnvConfig:
-    """The default (s4's r4_1200) with a sharper velocity kernel (sigma_v 0.25): running 0.15 m/s slow costs 0.9 per
-    step instead of 0.5."""
+    """The default (s4's r4_1200) with a curriculum that promotes a policy up to 0.2 m/s slow in the top band
+    (curriculum.max_vx_bias 0.2, not 0.1): seeds 0 and 1 of the default ran 0.1-0.15 m/s slow at 1.5 m/s and never
+    saw a command above 1.5 m/s in 1,200 iterations."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
     cfg.curriculum.start_vx = 0.5
     cfg.curriculum.step_vx = 0.5
-    cfg.reward.sigma_v = 0.25
+    cfg.reward.sigma_v = 0.35
+    cfg.curriculum.max_vx_bias = 0.2
     cfg.reward.w_waste = 1.0
     return cfg
 
