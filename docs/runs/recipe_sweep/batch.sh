@@ -27,7 +27,8 @@ done
 import sys, time
 t = time.time()
 import torch
-from hopnewton.env import EnvConfig, HopEnv
+from hopnewton.env.config import EnvConfig
+from hopnewton.env.env import HopEnv
 env = HopEnv(EnvConfig(num_envs=64, device=sys.argv[1]))
 env.get_observations(); env.step(torch.zeros(64, 4, device=env.device))
 if "cuda" in sys.argv[1]: torch.cuda.synchronize()

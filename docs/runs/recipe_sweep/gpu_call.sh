@@ -31,7 +31,8 @@ python - "$device" <<'PY'
 import sys, time
 t = time.time()
 import torch
-from hopnewton.env import EnvConfig, HopEnv
+from hopnewton.env.config import EnvConfig
+from hopnewton.env.env import HopEnv
 env = HopEnv(EnvConfig(num_envs=64, device=sys.argv[1]))
 env.get_observations(); env.step(torch.zeros(64, 4, device=env.device)); torch.cuda.synchronize() if "cuda" in sys.argv[1] else None
 print(f"warm-up {time.time() - t:.0f} s", flush=True)
