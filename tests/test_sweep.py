@@ -81,7 +81,7 @@ def test_rank_orders_by_cells_then_grid_falls_then_headline_power():
 def test_seeds_make_one_training_per_candidate_and_seed(tmp_path):
     """``seeds`` turns each candidate into one run per seed, named name_sK, whose command passes --seed K (none for
     seed 0, the default); without it a candidate is one run of seed 0 under its own name."""
-    from hopnewton.tools.sweep import train_command
+    from hopnewton.tools.sweep import prepare_tree, train_command
 
     sweep = load_sweep(_spec(tmp_path, 'seeds = [0, 3]\n[[candidate]]\nname = "a"\noverrides = ["x=1"]\n'))
     assert [(c.name, c.group, c.seed, c.overrides) for c in sweep.candidates] == [
@@ -91,6 +91,14 @@ def test_seeds_make_one_training_per_candidate_and_seed(tmp_path):
     args = parse_args([str(tmp_path / "sweep.toml"), "--out", str(tmp_path / "out")])
     s0, s3 = (train_command(sweep, c, args, None) for c in sweep.candidates)
     assert "--seed" not in s0 and s3[s3.index("--seed") + 1] == "3" and s3[-1] == "x=1"
+    # the seeds of a task-file candidate train in one tree copy, named by the candidate
+    root = tmp_path / "project"
+    (root / "tasks").mkdir(parents=True)
+    (root / "tasks" / "hop_forward.py").write_text("# the default\n")
+    spec = _spec(tmp_path, f'seeds = [0, 1]\n[[candidate]]\nname = "b"\ntask_file = "{CANDIDATE}"\n')
+    trees = {prepare_tree(load_sweep(spec), c, tmp_path / "out", root=root) for c in load_sweep(spec).candidates}
+    assert trees == {tmp_path / "out" / "trees" / "b"}
+    assert (tmp_path / "out" / "trees" / "b" / "tasks" / "hop_forward.py").read_text() == CANDIDATE.read_text()
     (one,) = load_sweep(_spec(tmp_path, '[[candidate]]\nname = "a"\n')).candidates
     assert (one.name, one.group, one.seed) == ("a", "a", 0)
 

@@ -9,6 +9,9 @@ A sweep is a TOML file::
     task_file = "candidates/c1.py"        # a whole tasks/<task>.py (relative to the spec), or leave it out
     overrides = ["env.reward.w_waste=1"]  # key=value overrides of scripts/train.py, or leave it out
 
+An optional top-level ``seeds = [0, 1]`` trains every candidate once per seed, as ``<name>_s<seed>`` (``--seed``),
+in one shared tree, and adds a table that ranks the candidates over their seeds.
+
 A candidate with a ``task_file`` trains in a copy of the project tree whose ``tasks/<task>.py`` is that file, so its
 training command has no override and its run is exactly what ``python scripts/train.py --task <task>`` makes once the
 file becomes the task's default (what ``tests/test_models.py`` asks of a committed model). Candidates with only
@@ -156,7 +159,7 @@ def prepare_tree(sweep: Sweep, cand: Candidate, out: Path, root: Path = REPO_ROO
     project itself."""
     if cand.task_file is None:
         return root
-    tree = out / "trees" / cand.name
+    tree = out / "trees" / cand.group  # the seeds of one candidate share its tree
     if tree.exists():
         shutil.rmtree(tree)
     out_rel = _inside(out, root)
@@ -346,8 +349,9 @@ def run_sweep(args) -> list[dict]:
     commit = git_commit()  # the project's, not the tree copy's (which has no .git)
     trees = {}
     for c in cands if args.train or args.evaluate else ():  # re-ranking what is there needs no tree
-        trees[c.name] = prepare_tree(sweep, c, args.out)
-        check_candidate_config(sweep, c, trees[c.name])
+        if c.group not in trees:  # one tree and one config check per recipe, not per seed
+            trees[c.group] = prepare_tree(sweep, c, args.out)
+            check_candidate_config(sweep, c, trees[c.group])
     if args.train:
         jobs = []
         for c in cands:
@@ -356,9 +360,9 @@ def run_sweep(args) -> list[dict]:
                 print(f"[sweep] {c.name}: training complete ({ckpt.name})", flush=True)
                 continue
             label_commit = f"{commit}+{_inside(c.task_file, REPO_ROOT) or c.task_file}" if c.task_file else commit
-            env = _env(trees[c.name], args.threads, label_commit)
+            env = _env(trees[c.group], args.threads, label_commit)
             cmd = train_command(sweep, c, args, ckpt)
-            jobs.append((f"train {c.name}", cmd, trees[c.name], env, args.out / c.name / "train.log"))
+            jobs.append((f"train {c.name}", cmd, trees[c.group], env, args.out / c.name / "train.log"))
         run_jobs(jobs, args.parallel)
     if args.evaluate:
         jobs, stamps = [], {}
@@ -368,8 +372,8 @@ def run_sweep(args) -> list[dict]:
                 continue
             stamps[c.name] = ckpt
             for kind, cmd in eval_commands(ckpt, args.out / c.name, args).items():
-                env = _env(trees[c.name], args.threads)
-                jobs.append((f"eval {c.name} {kind}", cmd, trees[c.name], env, args.out / c.name / f"eval_{kind}.log"))
+                env = _env(trees[c.group], args.threads)
+                jobs.append((f"eval {c.name} {kind}", cmd, trees[c.group], env, args.out / c.name / f"eval_{kind}.log"))
         codes = run_jobs(jobs, args.parallel)
         for name, ckpt in stamps.items():
             if all(codes.get(f"eval {name} {k}") == 0 for k in ("headline", "grid")):
