@@ -6,15 +6,17 @@ from __future__ import annotations
 from hopnewton.tools.reproduce.plan import PAPER_HEADLINE
 
 
+def _fmt(x, d: int = 2) -> str:
+    """``x`` with ``d`` decimals, or "-" for a value not measured."""
+    return "-" if x is None else f"{x:.{d}f}"
+
+
 def rank(rows: list[dict]) -> list[dict]:
     """Grid cells meeting all targets (more first), then fewer falls over the grid, then less headline power."""
     return sorted(rows, key=lambda r: (-r["grid_cells_met"], r["grid_falls"], r["headline_power_w"] or 1e9))
 
 
 def ranking_table(rows: list[dict], title: str) -> str:
-    def f(x, d=2):
-        return "-" if x is None else f"{x:.{d}f}"
-
     lines = [
         f"# {title}",
         "",
@@ -34,9 +36,9 @@ def ranking_table(rows: list[dict], title: str) -> str:
         lines.append(
             f"| {i} | {r['name']} | {r['iterations']} | {steps} | {r['train_wall_s']:.0f} | "
             f"{r['grid_cells_met']} of {r['grid_cells']} | {r['grid_falls']} | "
-            f"{f(r['grid_power_w'][0], 1)}-{f(r['grid_power_w'][1], 1)} | {f(r['headline_power_w'])} | "
-            f"{f(r['headline_vx'])} | {f(r['headline_apex_error'], 3)} | {r['headline_falls']} | {recipe or '-'} | "
-            f"`{r['command']}` |"
+            f"{_fmt(r['grid_power_w'][0], 1)}-{_fmt(r['grid_power_w'][1], 1)} | {_fmt(r['headline_power_w'])} | "
+            f"{_fmt(r['headline_vx'])} | {_fmt(r['headline_apex_error'], 3)} | {r['headline_falls']} | "
+            f"{recipe or '-'} | `{r['command']}` |"
         )
     return "\n".join(lines) + "\n"
 
@@ -71,9 +73,6 @@ def summarize_seeds(rows: list[dict]) -> list[dict]:
 
 
 def seeds_table(groups: list[dict]) -> str:
-    def f(x, d=2):
-        return "-" if x is None else f"{x:.{d}f}"
-
     lines = [
         "## Over seeds",
         "",
@@ -87,7 +86,7 @@ def seeds_table(groups: list[dict]) -> str:
         lo, hi = g["grid_cells_met_range"]
         lines.append(
             f"| {i} | {g['candidate']} | {', '.join(map(str, g['seeds']))} | {g['grid_cells_met_mean']:.1f} of "
-            f"{g['grid_cells']} ({lo}-{hi}) | {g['grid_falls']} | {f(g['headline_power_w_mean'])} | "
-            f"{f(g['headline_vx_mean'])} |"
+            f"{g['grid_cells']} ({lo}-{hi}) | {g['grid_falls']} | {_fmt(g['headline_power_w_mean'])} | "
+            f"{_fmt(g['headline_vx_mean'])} |"
         )
     return "\n".join(lines) + "\n"
