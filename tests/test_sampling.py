@@ -19,8 +19,8 @@ import pytest
 import warp as wp
 
 import tasks
-from hopnewton.env.env import HopEnv, sample_reset_inputs
-from hopnewton.env.kernels import resample_commands_kernel, sample_reset_kernel
+from hopnewton.env.env import HopEnv
+from hopnewton.env.randomize import resample_commands_kernel, sample_reset_inputs, sample_reset_kernel
 
 N = 4096
 CORR_BOUND = 4.5 / np.sqrt(N)

@@ -4,6 +4,7 @@ One ``step(actions)``: actions (N, 4) -> throttle -> motor model and 10 physics 
 rewards -> terminations -> resets of finished envs -> observations, all as Warp kernels on the
 env's device, captured once as a graph (CUDA and CPU) and replayed. Torch sees the Warp arrays
 through zero-copy views; what ``step`` returns are copies (rsl-rl keeps references).
+What is randomized (start-up physics, reset draws, command resampling) is in :mod:`hopnewton.env.randomize`.
 
 Action mapping (also baked into the exported policy): ``throttle = clip((a + 1) / 2, 0, 1)``,
 so a = 0 is throttle 0.5, close to hover (0.553). Non-finite actions become throttle 0. Each step logs the
@@ -32,43 +33,26 @@ from hopnewton.env.kernels import (
     episode_accumulate_kernel,
     increment_kernel,
     map_actions_kernel,
-    motor_gain_kernel,
     nonfinite_actions_kernel,
     nonfinite_reward_kernel,
-    resample_commands_kernel,
-    sample_reset_kernel,
     step_means_kernel,
     termination_kernel,
 )
 from hopnewton.env.observations import OBS_DIM, observation_kernel
+from hopnewton.env.randomize import (
+    PhysicalParameters,
+    motor_gain_kernel,
+    resample_commands_kernel,
+    sample_reset_inputs,
+    sample_reset_kernel,
+    startup_draws,
+)
 from hopnewton.env.rewards import NUM_TERMS, TERM_NAMES, reward_terms_kernel, reward_weights
 from hopnewton.physics.graph import CapturedStep
 from hopnewton.physics.motor import motor_params, motor_substep_kernel, sanitize_throttle_kernel
 from hopnewton.physics.sim import HopperSim
 
 # --------------------------------------------------------------------------------------------------- env
-
-
-def sample_reset_inputs(cfg: EnvConfig, done, counter, vx_cmd_max) -> list:
-    """The inputs of ``sample_reset_kernel`` for ``cfg``: which envs reset (``done``), the reset counter that seeds
-    their draws, the curriculum's bound, and the config's ranges."""
-    rc = cfg.randomization
-    return [
-        done,
-        cfg.seed,
-        counter,
-        wp.vec2(*cfg.vx_cmd_range),
-        vx_cmd_max,
-        wp.vec2(*cfg.z_tgt_range),
-        wp.vec2(*cfg.init_z_range),
-        wp.vec2(*cfg.init_vz_range),
-        wp.vec2(*cfg.init_vx_fraction),
-        cfg.init_tilt_rad,
-        cfg.init_yaw_rad,
-        cfg.init_rate_rad_s,
-        wp.vec2(*rc.motor_gain),
-        int(rc.enabled),
-    ]
 
 
 class HopEnv:
@@ -145,7 +129,10 @@ class HopEnv:
         self.mass_scale = wp.ones(n, dtype=float, device=dev)
         self.dampratio = wp.ones(n, dtype=float, device=dev)
 
-        self._randomize_startup()
+        self._physical = PhysicalParameters(self.sim, n)
+        physical = startup_draws(cfg)  # the paper's xi = [m, e] per env, fixed for the env's lifetime
+        if physical is not None:
+            self.set_physical_parameters(*physical)
         # Start every env from a fresh random state, then spread the episodes so they don't reset in lockstep.
         self.done.fill_(True)
         self._reset_done()
@@ -177,46 +164,12 @@ class HopEnv:
 
     # ---------------------------------------------------------------------------------- set-up
 
-    def _randomize_startup(self) -> None:
-        """Per-env body mass and foot contact damping (the paper's xi = [m, e]), fixed for the env's lifetime."""
-        rc = self.cfg.randomization
-        if not rc.enabled:
-            return
-        rng = np.random.default_rng(self.cfg.seed + 1)
-        n = self.num_envs
-        self.set_physical_parameters(rng.uniform(*rc.mass_scale, n), rng.uniform(*rc.contact_dampratio, n))
-
     def set_physical_parameters(self, mass_scale: np.ndarray, contact_dampratio: np.ndarray) -> None:
-        """Scale each env's body mass and inertia and set its foot-contact damping ratio (host-side, not per step)."""
-        import newton
-
-        model = self.sim.model
-        n = self.num_envs
-        mass_scale = np.broadcast_to(np.asarray(mass_scale, np.float32), (n,))
-        contact_dampratio = np.broadcast_to(np.asarray(contact_dampratio, np.float32), (n,))
-        if not hasattr(self, "_base_mass"):
-            self._base_mass = model.body_mass.numpy().copy()
-            self._base_inertia = model.body_inertia.numpy().copy()
-            self._base_solref = model.mujoco.solref.numpy().copy()
-        body_rows = np.arange(n) * 2  # the body of each world; the foot keeps its mass
-        mass = self._base_mass.copy()
-        inertia = self._base_inertia.copy()
-        mass[body_rows] *= mass_scale
-        inertia[body_rows] *= mass_scale[:, None, None]
-        model.body_mass.assign(mass)
-        model.body_inertia.assign(inertia)
-        model.body_inv_mass.assign(np.where(mass > 0, 1.0 / np.maximum(mass, 1e-12), 0.0).astype(np.float32))
-        model.body_inv_inertia.assign(np.linalg.inv(inertia).astype(np.float32))
-        solref = self._base_solref.copy()
-        shape_body = model.shape_body.numpy()
-        authored = np.flatnonzero(solref[:, 0] > 0)  # the hopper's colliders (the ground keeps its default)
-        solref[authored, 1] = contact_dampratio[shape_body[authored] // 2]
-        model.mujoco.solref.assign(solref)
-        self.sim.solver.notify_model_changed(
-            newton.ModelFlags.BODY_INERTIAL_PROPERTIES | newton.ModelFlags.SHAPE_PROPERTIES
-        )
-        self.mass_scale.assign(mass_scale.astype(np.float32))
-        self.dampratio.assign(contact_dampratio.astype(np.float32))
+        """Scale each env's body mass and inertia and set its foot-contact damping ratio (host-side, not per step;
+        :class:`hopnewton.env.randomize.PhysicalParameters`); the critic sees both."""
+        mass_scale, contact_dampratio = self._physical.apply(mass_scale, contact_dampratio)
+        self.mass_scale.assign(mass_scale)
+        self.dampratio.assign(contact_dampratio)
 
     # ------------------------------------------------------------------------------- the step
 

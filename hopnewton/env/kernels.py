@@ -1,6 +1,7 @@
 """The env's device-side pieces: the episode metric and termination-cause names, and the Warp kernels of one step
-(action mapping, terminations, rewards' non-finite guard, episode statistics, resets and command resampling, the
-critic's extra observations). :class:`hopnewton.env.env.HopEnv` launches them."""
+(action mapping, terminations, rewards' non-finite guard, episode statistics, the reset counter, the critic's extra
+observations). The random draws (resets, command resampling, motor gains) are in :mod:`hopnewton.env.randomize`.
+:class:`hopnewton.env.env.HopEnv` launches them."""
 
 from __future__ import annotations
 
@@ -46,12 +47,6 @@ def nonfinite_actions_kernel(raw_throttle: wp.array2d[float], count: wp.array[wp
         if not wp.isfinite(raw_throttle[env, i]):
             n += 1
     count[env] = n
-
-
-@wp.kernel
-def motor_gain_kernel(throttle: wp.array2d[float], gain: wp.array2d[float], out: wp.array2d[float]):
-    env, i = wp.tid()
-    out[env, i] = wp.clamp(throttle[env, i] * gain[env, i], 0.0, 1.0)
 
 
 @wp.kernel
@@ -211,95 +206,6 @@ def episode_accumulate_kernel(
             ep_metrics[env, m] = 0.0
         apex_count[env] = 0
         flight[env] = wp.vec3(0.0, 0.0, 0.0)  # a flight cut by a reset has no apex
-
-
-@wp.func
-def curriculum_top(vx_range: wp.vec2, vx_max: wp.array[float]) -> float:
-    """The top of the sampled command range: the curriculum's bound, kept inside ``vx_range``."""
-    return wp.max(vx_range[0], wp.min(vx_range[1], vx_max[0]))
-
-
-@wp.kernel
-def sample_reset_kernel(
-    done: wp.array[wp.bool],
-    seed: int,
-    counter: wp.array[wp.int32],
-    vx_range: wp.vec2,
-    vx_max: wp.array[float],
-    z_range: wp.vec2,
-    init_z: wp.vec2,
-    init_vz: wp.vec2,
-    init_vx_frac: wp.vec2,
-    tilt: float,
-    yaw: float,
-    rate: float,
-    gain_range: wp.vec2,
-    randomize_gain: int,
-    joint_q: wp.array2d[float],
-    joint_qd: wp.array2d[float],
-    v_x_cmd: wp.array[float],
-    z_tgt: wp.array[float],
-    gain: wp.array2d[float],
-    throttle_prev: wp.array2d[float],
-    omega: wp.array2d[float],
-    episode_length: wp.array[wp.int32],
-    flight: wp.array[wp.vec3],
-):
-    """Random initial state and commands for the envs that are done."""
-    env = wp.tid()
-    if not done[env]:
-        return
-    state = wp.rand_init(seed, env + done.shape[0] * counter[0])
-    vx_cmd = wp.randf(state, vx_range[0], curriculum_top(vx_range, vx_max))
-    v_x_cmd[env] = vx_cmd
-    z_tgt[env] = wp.randf(state, z_range[0], z_range[1])
-    # Small random attitude: rotation about a random horizontal axis by up to `tilt`.
-    axis_angle = wp.randf(state, 0.0, 2.0 * wp.pi)
-    angle = wp.randf(state, 0.0, tilt)
-    q_tilt = wp.quat_from_axis_angle(wp.vec3(wp.cos(axis_angle), wp.sin(axis_angle), 0.0), angle)
-    q = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), wp.randf(state, -yaw, yaw)) * q_tilt
-    joint_q[env, 0] = 0.0
-    joint_q[env, 1] = 0.0
-    joint_q[env, 2] = wp.randf(state, init_z[0], init_z[1])
-    joint_q[env, 3] = q[0]
-    joint_q[env, 4] = q[1]
-    joint_q[env, 5] = q[2]
-    joint_q[env, 6] = q[3]
-    joint_q[env, 7] = 0.0
-    joint_qd[env, 0] = vx_cmd * wp.randf(state, init_vx_frac[0], init_vx_frac[1])
-    joint_qd[env, 1] = 0.0
-    joint_qd[env, 2] = wp.randf(state, init_vz[0], init_vz[1])
-    for k in range(3):
-        joint_qd[env, 3 + k] = wp.randf(state, -rate, rate)
-    joint_qd[env, 6] = 0.0
-    for i in range(4):
-        g = 1.0
-        if randomize_gain == 1:
-            g = wp.randf(state, gain_range[0], gain_range[1])
-        gain[env, i] = g
-        throttle_prev[env, i] = 0.0
-        omega[env, i] = 0.0
-    episode_length[env] = 0
-    flight[env] = wp.vec3(0.0, 0.0, 0.0)
-
-
-@wp.kernel
-def resample_commands_kernel(
-    seed: int,
-    counter: wp.array[wp.int32],
-    episode_length: wp.array[wp.int32],
-    every_steps: int,
-    vx_range: wp.vec2,
-    vx_max: wp.array[float],
-    z_range: wp.vec2,
-    v_x_cmd: wp.array[float],
-    z_tgt: wp.array[float],
-):
-    env = wp.tid()
-    if every_steps > 0 and episode_length[env] > 0 and episode_length[env] % every_steps == 0:
-        state = wp.rand_init(seed + 7919, env + episode_length.shape[0] * counter[0])
-        v_x_cmd[env] = wp.randf(state, vx_range[0], curriculum_top(vx_range, vx_max))
-        z_tgt[env] = wp.randf(state, z_range[0], z_range[1])
 
 
 @wp.kernel
