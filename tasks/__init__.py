@@ -1,14 +1,23 @@
 """Task registry: one small module per task, each with ``env_config()``, ``ppo_config()`` and ``budget()``.
 
-``load(name)`` returns ``(EnvConfig, ppo dict)``, ``budget(name)`` the task's training budget; ``TASKS`` lists
-the names. A task's three functions together are its recipe: ``python scripts/train.py --task NAME`` on one GPU
-with no option that changes the training trains the policy committed under ``models/NAME/``.
+``load(name, overrides)`` returns ``(EnvConfig, ppo dict)``: the one way training, evaluation, reproduce, the sweep,
+the benchmark and the fuzzer get a task's configs (as MuJoCo Playground's ``registry.load``). ``budget(name)`` is
+the task's training budget; ``TASKS`` lists the names. A task's three functions together are its recipe:
+``python scripts/train.py --task NAME`` on one GPU with no option that changes the training trains the policy
+committed under ``models/NAME/``.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from hopnewton.util.config_tree import OverrideError, apply_override, from_jsonable
+
+if TYPE_CHECKING:  # importing the registry (TASKS, e.g. for a CLI's choices) stays light
+    from hopnewton.env.config import EnvConfig
 
 
 @dataclass(frozen=True)
@@ -41,10 +50,46 @@ class UnknownTaskError(KeyError):
         return self.args[0]
 
 
-def load(name: str):
-    """(env config, PPO config) of task ``name``."""
+def default_config(name: str) -> tuple[EnvConfig, dict]:
+    """(env config, PPO config) as task ``name``'s module defines them, fresh objects."""
     module = _module(name)
     return module.env_config(), module.ppo_config()
+
+
+def load(
+    name: str,
+    overrides: Iterable[str] = (),
+    *,
+    config: tuple[EnvConfig, dict] | None = None,
+    saved: Mapping[str, Any] | None = None,
+) -> tuple[EnvConfig, dict]:
+    """(env config, PPO config) of task ``name``, built in three steps:
+
+    1. ``config``, an (EnvConfig, PPO dict) pair made from this task's ``default_config`` (e.g. with a trainer's
+       ``--num-envs`` and presets); None: ``default_config(name)``.
+    2. ``saved``, a run's ``config.json`` (its "env" and "ppo" sections; one left out or empty keeps step 1's): the
+       saved env section read over the env config (fields renamed since under their new names, with a one-line
+       note; ``hopnewton.util.config_tree.from_jsonable``; TypeError / ValueError if it does not fit), the saved
+       PPO dict in place of the PPO config.
+    3. ``overrides``, ``key=value`` strings rooted at ``env.`` or ``ppo.`` (``env.reward.w_waste=0.5``), in order.
+
+    Raises UnknownTaskError for a name not in TASKS and OverrideError naming the override that does not apply.
+    """
+    if config is None:
+        config = default_config(name)
+    else:
+        _module(name)  # the name is checked either way
+    env_cfg, ppo_cfg = config
+    if saved:
+        if saved.get("env"):
+            env_cfg = from_jsonable(env_cfg, saved["env"])
+        ppo_cfg = saved.get("ppo") or ppo_cfg
+    if isinstance(overrides, str):
+        raise OverrideError(f"overrides must be a list of key=value strings, got the string {overrides!r}")
+    root = {"env": env_cfg, "ppo": ppo_cfg}
+    for item in overrides:
+        apply_override(root, item)
+    return root["env"], root["ppo"]
 
 
 def budget(name: str) -> TrainBudget:

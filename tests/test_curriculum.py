@@ -78,7 +78,7 @@ def test_holds_a_policy_that_flies_with_its_foot_down_now_and_then():
 
 
 def test_a_run_saved_before_the_hop_test_continues_without_it():
-    from hopnewton.rl.run_config import from_jsonable
+    from hopnewton.util.config_tree import from_jsonable
 
     saved = {"enabled": True, "start_vx": 0.25}  # a config.json of a run made before min_hop_hz existed
     assert from_jsonable(CommandCurriculum(), saved).min_hop_hz == 0.0

@@ -429,7 +429,7 @@ def checkpoint(tmp_path_factory):
     import tasks
     from hopnewton.env.env import HopEnv
     from hopnewton.rl.export import export_policy
-    from hopnewton.rl.run_config import to_jsonable
+    from hopnewton.util.config_tree import to_jsonable
 
     run = tmp_path_factory.mktemp("run")
     env_cfg, ppo = tasks.load("hop_forward")
@@ -541,7 +541,7 @@ def test_bad_grid_and_step_input_is_one_line_and_exit_2(tmp_path, capsys):
 def test_env_config_comes_from_the_run_with_this_checkouts_asset():
     import tasks
     from hopnewton import DEFAULT_ASSET
-    from hopnewton.rl.run_config import to_jsonable
+    from hopnewton.util.config_tree import to_jsonable
 
     cfg, _ = tasks.load("hop_forward")
     run_env = to_jsonable(cfg)

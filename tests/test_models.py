@@ -8,8 +8,8 @@ import pytest
 import tasks
 from hopnewton import REPO_ROOT
 from hopnewton.apps.train import parse_args
-from hopnewton.rl.run_config import to_jsonable, with_current_names
 from hopnewton.rl.train_args import build_configs
+from hopnewton.util.config_tree import to_jsonable, with_current_names
 
 MODELS = REPO_ROOT / "models"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from hopnewton import REPO_ROOT
-from hopnewton.rl.run_config import to_jsonable
+from hopnewton.util.config_tree import to_jsonable
 from tasks import hop_forward
 
 SWEEP = REPO_ROOT / "docs" / "runs" / "recipe_sweep"

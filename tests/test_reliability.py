@@ -413,7 +413,7 @@ def test_bad_config_values_are_named(make, kwargs, expected):
 def test_fields_assigned_after_construction_are_checked_by_the_env():
     from hopnewton.env.config import EnvConfig
     from hopnewton.env.env import HopEnv
-    from hopnewton.rl.run_config import OverrideError, apply_override
+    from hopnewton.util.config_tree import OverrideError, apply_override
 
     cfg = EnvConfig(num_envs=2)
     cfg.randomization.mass_scale = (-1.0, 1.0)

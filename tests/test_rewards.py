@@ -311,7 +311,7 @@ def test_paper_preset_is_the_paper_reward():
 def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
     """Runs trained before the rename saved the wasted-power weight as w_eff (the committed models' config.json)."""
     from hopnewton.env.config import EnvConfig
-    from hopnewton.rl.run_config import from_jsonable, with_current_names
+    from hopnewton.util.config_tree import from_jsonable, with_current_names
 
     assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
     saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
@@ -340,7 +340,7 @@ def test_waste_scaled_by_tracking(seed):
 
 
 def test_a_config_saved_before_waste_by_tracking_trains_as_then():
-    from hopnewton.rl.run_config import from_jsonable, to_jsonable
+    from hopnewton.util.config_tree import from_jsonable, to_jsonable
 
     saved = to_jsonable(RewardConfig())
     del saved["waste_by_tracking"]

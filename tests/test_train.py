@@ -244,7 +244,7 @@ def test_corrupt_checkpoint(tmp_path, capsys):
 
 def test_overrides_reach_nested_and_frozen_configs():
     import tasks
-    from hopnewton.rl.run_config import OverrideError, apply_override
+    from hopnewton.util.config_tree import OverrideError, apply_override
 
     env_cfg, ppo_cfg = tasks.load("hop_forward")
     root = {"env": env_cfg, "ppo": ppo_cfg}

@@ -77,7 +77,7 @@ class EnvConfig:
 
     ADDED_FIELDS: ClassVar[dict[str, object]] = {"curriculum": CommandCurriculum(enabled=False)}
     """{field: the value that trains as before the field existed}: a saved config (config.json) without the field
-    had it (``hopnewton.rl.run_config.with_current_names``)."""
+    had it (``hopnewton.util.config_tree.with_current_names``)."""
 
     num_envs: int = 64
     device: str = "cpu"

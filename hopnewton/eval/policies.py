@@ -216,7 +216,7 @@ def make_policy(source: PolicySource, env) -> Policy:
     else:
         import tasks
 
-        ppo_cfg = (source.run_config or {}).get("ppo") or tasks.load(source.task)[1]
+        _, ppo_cfg = tasks.load(source.task, saved=source.run_config)  # the run's PPO config, else the task's
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # the runner prints its model summary
                 runner = build_runner(env, ppo_cfg, env.device)

@@ -52,7 +52,7 @@ class Continuation:
 def continuation(checkpoint: str, start: int, config: dict, env_cfg) -> Continuation:
     """The continuation of ``checkpoint`` (``start`` iterations done) by a run of ``config`` (its config.json
     dict, of the EnvConfig ``env_cfg``); TrainError if the checkpoint's run was trained with another config."""
-    from hopnewton.rl.run_config import with_current_names
+    from hopnewton.util.config_tree import with_current_names
 
     path = Path(checkpoint)
     run_dir = path.parent

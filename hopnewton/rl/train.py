@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING
 from hopnewton import REPO_ROOT, quiet_warp
 from hopnewton.rl.checkpoints import TrainError, build_runner, check_checkpoint, load_checkpoint
 from hopnewton.rl.resume import continuation, whole_record
-from hopnewton.rl.run_config import to_jsonable
 from hopnewton.rl.train_args import (
     TrainArgs,
     build_configs,
@@ -34,6 +33,7 @@ from hopnewton.rl.train_args import (
     max_iterations,
 )
 from hopnewton.util.cli import first_line
+from hopnewton.util.config_tree import to_jsonable
 
 if TYPE_CHECKING:
     from hopnewton.env.config import EnvConfig

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from hopnewton import REPO_ROOT
 from hopnewton.rl.checkpoints import TrainError, final_checkpoint
-from hopnewton.rl.run_config import OverrideError, apply_override
+from hopnewton.util.config_tree import OverrideError
 
 
 @dataclass
@@ -50,11 +50,12 @@ def default_device() -> str:
 
 
 def build_configs(args: TrainArgs):
-    """(EnvConfig, PPO dict) of the task with the CLI's settings and overrides applied."""
+    """(EnvConfig, PPO dict) of the task with the CLI's settings and then its ``key=value`` overrides applied
+    (``tasks.load``)."""
     import tasks
 
     try:
-        env_cfg, ppo_cfg = tasks.load(args.task)
+        env_cfg, ppo_cfg = tasks.default_config(args.task)
         budget = tasks.budget(args.task)
     except tasks.UnknownTaskError as exc:
         raise TrainError(str(exc)) from None
@@ -87,14 +88,12 @@ def build_configs(args: TrainArgs):
     ppo_cfg["logger"] = args.logger
     ppo_cfg["seed"] = args.seed + rank
     ppo_cfg["run_name"] = args.run_name
-    root = {"env": env_cfg, "ppo": ppo_cfg}
-    for item in args.overrides:
-        try:
-            apply_override(root, item)
-        except OverrideError as exc:
-            raise TrainError(str(exc)) from None
-    check_ppo(root["ppo"], root["env"].num_envs)
-    return root["env"], root["ppo"]
+    try:  # the overrides last, over the settings above
+        env_cfg, ppo_cfg = tasks.load(args.task, args.overrides, config=(env_cfg, ppo_cfg))
+    except OverrideError as exc:
+        raise TrainError(str(exc)) from None
+    check_ppo(ppo_cfg, env_cfg.num_envs)
+    return env_cfg, ppo_cfg
 
 
 # (key path, lower bound, bound included, upper bound, bound included) of every number PPO takes.

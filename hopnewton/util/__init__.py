@@ -1,1 +1,2 @@
-"""Plumbing with no physics: the one-line CLI errors, output paths, size limits, numeric field checks."""
+"""Plumbing with no physics: the one-line CLI errors, output paths, size limits, numeric field checks, config trees
+(``key=value`` overrides, the config.json round trip)."""
