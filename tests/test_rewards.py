@@ -309,7 +309,8 @@ def test_paper_preset_is_the_paper_reward():
 
 
 def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
-    """Runs trained before the rename saved the wasted-power weight as w_eff (the committed models' config.json)."""
+    """Runs trained before the rename saved the wasted-power weight as w_eff
+    (models/reference/hop_forward_two_stage/config.json)."""
     from hopnewton.env.config import EnvConfig
     from hopnewton.util.config_tree import from_jsonable, with_current_names
 

@@ -2,10 +2,13 @@
 defaults, or a given pair, then a run's saved config, then the ``key=value`` overrides), and its one-line errors."""
 
 import importlib
+import json
 
 import pytest
 
 import tasks
+from hopnewton import MODELS_DIR
+from hopnewton.util import config_tree
 from hopnewton.util.config_tree import OverrideError, to_jsonable
 
 
@@ -54,6 +57,21 @@ def test_a_saved_config_is_read_over_the_defaults():
     assert ppo_cfg == {"num_steps_per_env": 5}
     assert tasks.load("hop_forward", saved={"env": None, "ppo": {}}) == (default_env, default_ppo)
     assert tasks.load("hop_forward", saved={}) == (default_env, default_ppo)
+
+
+def test_a_committed_config_with_the_old_waste_name_loads_with_one_note(monkeypatch, capsys):
+    """models/reference/hop_forward_two_stage/config.json names the waste weight w_eff (its runs predate the
+    rename): it loads under w_waste, and the note is printed once however often it is read."""
+    monkeypatch.setattr(config_tree, "_NOTED", set())
+    saved = json.loads((MODELS_DIR / "reference" / "hop_forward_two_stage" / "config.json").read_text())
+    assert "w_eff" in saved["env"]["reward"] and "w_waste" not in saved["env"]["reward"]
+    env_cfg, _ = tasks.load("hop_forward", saved=saved)
+    assert env_cfg.reward.w_waste == saved["env"]["reward"]["w_eff"] == 0.3
+    tasks.load("hop_forward", saved=saved)
+    config_tree.with_current_names(env_cfg, saved["env"])  # resume's comparison reads it too
+    err = capsys.readouterr().err
+    note = "note: saved config field RewardConfig.w_eff is now RewardConfig.w_waste; loaded under the new name\n"
+    assert err == note
 
 
 @pytest.mark.parametrize(

@@ -64,7 +64,8 @@ class RewardConfig:
     w_waste: float = 0.3
     """Wasted-power penalty weight [1/W], the paper's w_cost (0.1 in Table II) on P_waste = P_elec - P_mech of
     eq. (11). At 0.1, hovering at z_tgt costs 0.71 per step against the manifold's 6 and is as good as hopping
-    (docs/TRAINING.md). Runs before the rename call it ``w_eff`` (``RENAMED_FIELDS``)."""
+    (docs/TRAINING.md). Runs before the rename call it ``w_eff``; their config.json loads with a one-line note
+    (``RENAMED_FIELDS``)."""
     w_vel_track: float = 3.0
     """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
     w_manifold. At 6 with sigma_v = 0.35, hop_forward flew at 18.7 W after 24M env-steps; at 3 / 0.5 it still

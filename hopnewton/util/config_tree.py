@@ -6,14 +6,15 @@ Override keys are dotted paths rooted at ``env`` or ``ppo``: ``env.reward.w_phas
 a value of the wrong type, or an unknown key, raises :class:`OverrideError` naming it. ``tasks.load`` applies them.
 
 A saved config is read back over the current defaults (:func:`from_jsonable`): a field renamed since (a dataclass's
-``RENAMED_FIELDS``) is read under its new name; a field added since takes the value that trained before it existed
-(``ADDED_FIELDS``).
+``RENAMED_FIELDS``) is read under its new name, with a one-line note on stderr the first time it is seen; a field
+added since takes the value that trained before it existed (``ADDED_FIELDS``).
 """
 
 from __future__ import annotations
 
 import ast
 import dataclasses
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -115,11 +116,23 @@ def with_current_names(default: Any, value: Any) -> Any:
     return {k: with_current_names(sub[k], v) if k in sub else v for k, v in _current_keys(default, value).items()}
 
 
+_NOTED: set[tuple[str, str]] = set()
+"""(class name, old field name) of the renames already noted in this process: each is noted once."""
+
+
 def _current_keys(default: Any, value: dict) -> dict:
     """One level of ``with_current_names``: the dataclass ``default``'s renamed and added fields in ``value``."""
     renamed = getattr(default, "RENAMED_FIELDS", {})
+    for old in sorted(renamed.keys() & value.keys()):
+        _note_rename(type(default).__name__, old, renamed[old])
     added = {k: to_jsonable(v) for k, v in getattr(default, "ADDED_FIELDS", {}).items()}
     return {**added, **{renamed.get(k, k): v for k, v in value.items()}}  # added: the value that trained then
+
+
+def _note_rename(cls: str, old: str, new: str) -> None:
+    if (cls, old) not in _NOTED:
+        _NOTED.add((cls, old))
+        print(f"note: saved config field {cls}.{old} is now {cls}.{new}; loaded under the new name", file=sys.stderr)
 
 
 def from_jsonable(default: Any, value: Any) -> Any:
