@@ -10,10 +10,14 @@ IN_CHECKOUT = (PACKAGE_DIR.parent / "pyproject.toml").is_file()
 REPO_ROOT = PACKAGE_DIR.parent if IN_CHECKOUT else Path.cwd()
 """The clone; for an installed wheel the working directory. Outputs (logs/, out/) go under it."""
 DATA_ROOT = PACKAGE_DIR.parent if IN_CHECKOUT else PACKAGE_DIR
-"""Where the asset and the committed models are: the clone's usd/ and models/, or the wheel's copies of them
-(hopnewton/assets/ and hopnewton/models/, links into the clone that the wheel build resolves: pyproject.toml)."""
+"""Where the asset, the committed models and the floor table are: the clone's usd/, models/ and docs/, or the wheel's
+copies of them (hopnewton/assets/, hopnewton/models/ and hopnewton/data/, links into the clone that the wheel build
+resolves: pyproject.toml)."""
 DEFAULT_ASSET = DATA_ROOT / ("usd" if IN_CHECKOUT else "assets") / "hopper.usda"
 MODELS_DIR = DATA_ROOT / "models"
+FLOOR_TABLE = DATA_ROOT / ("docs" if IN_CHECKOUT else "data") / "optimal_floor.json"
+"""The power floor of each command (``scripts/optimal_hop.py --grid`` / ``--cells ... --floor-json``, docs/OPTIMAL.md),
+against which evaluation reports a policy's power (``hopnewton.eval.metrics.power_floor``)."""
 G = 9.81
 """Gravity [m/s^2]: the magnitude usd/author_hopper.py writes into the asset's physics scene (tests/test_asset.py
 checks that Newton's model uses it); every analytic formula, reward and controller takes it from here."""

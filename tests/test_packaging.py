@@ -1,4 +1,5 @@
-"""A non-editable install works from any directory: the wheel carries the asset and the committed models."""
+"""A non-editable install works from any directory: the wheel carries the asset, the committed models and the floor
+table, and not the studies."""
 
 import json
 import subprocess
@@ -68,3 +69,22 @@ def test_a_clone_run_config_evaluates_with_the_installed_asset(installed, record
         "print(json.dumps({'asset': str(cfg.sim.asset)}))",
     )
     assert Path(got["asset"]).is_relative_to(site) and Path(got["asset"]).is_file()
+
+
+def test_the_installed_package_reports_the_power_floor_and_leaves_the_studies_out(installed):
+    """The floor table is the clone's docs/optimal_floor.json, copied (not linked) into the wheel, and evaluation's
+    floor column reads it there; studies/ is not installed."""
+    site, _ = installed
+    got = _python(
+        installed,
+        "import json, hopnewton\n"
+        "from hopnewton.eval.metrics import power_floor\n"
+        "print(json.dumps({'table': str(hopnewton.FLOOR_TABLE), 'floor': power_floor(1.5, 0.4)}))",
+    )
+    table = Path(got["table"])
+    assert table.is_relative_to(site) and table.is_file() and not table.is_symlink()
+    assert table.read_bytes() == (REPO_ROOT / "docs" / "optimal_floor.json").read_bytes()
+    cells = json.loads(table.read_text())["cells"]
+    (headline,) = [c for c in cells if (c["vx_cmd_m_s"], c["z_m"]) == (1.5, 0.4)]
+    assert headline["feasible"] and got["floor"] == headline["floor_w"]
+    assert not (site / "studies").exists()

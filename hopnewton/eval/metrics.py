@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopnewton import REPO_ROOT, G
+from hopnewton import FLOOR_TABLE, G
 from hopnewton.eval.rollout import Trajectory
 from hopnewton.physics.rotations import euler_zyx
 
@@ -201,10 +201,6 @@ def fmt_summary(summary: dict, digits: int) -> str:
     m = summary["mean"]
     half = (summary["ci95"][1] - summary["ci95"][0]) / 2
     return f"{m:.{digits}f} ± {half:.{digits}f}" if summary["n"] > 1 else f"{m:.{digits}f}"
-
-
-FLOOR_TABLE = REPO_ROOT / "docs" / "optimal_floor.json"
-"""The power floor of each command of the grid (``scripts/optimal_hop.py --grid``, docs/OPTIMAL.md)."""
 
 
 def power_floor(vx_cmd: float | None, z_tgt: float | None, path=FLOOR_TABLE) -> float | None:
