@@ -1,6 +1,7 @@
 """Imports run one way, from the plumbing up to the tools: each module of hopnewton lives in one subpackage of a layer,
 imports (lazy ones inside functions included) only from its own layer or below, and the module import graph of the
-whole package has no cycle. The task registry (tasks/) sits above the env and below training."""
+whole package has no cycle. The task registry (tasks/) sits above the env and below training; the studies (studies/,
+not installed) and scripts/ sit above everything: they may import any of it, and nothing imports them."""
 
 import ast
 from pathlib import Path
@@ -14,6 +15,8 @@ LAYERS = ("util", "physics", "env", "tasks", "rl", "eval", "apps", "tools")
 LAYER_OF = {name: layer for layer, name in enumerate(LAYERS)}
 
 PACKAGE = REPO_ROOT / "hopnewton"
+ABOVE = {"studies", "scripts"}
+"""Top-level folders above the package: they may import all of it, and are not installed."""
 
 
 def _name(path: Path) -> str:
@@ -82,6 +85,23 @@ def test_no_module_imports_one_above_it(module):
     assert not upward, f"{module} (layer {LAYERS[_layer(module)]}) imports {upward}"
 
 
+def _top_level_imports(path: Path) -> set[str]:
+    """The top-level names of every module that ``path`` imports anywhere in it (absolute imports)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found.add(node.module.split(".")[0])
+        elif isinstance(node, ast.Import):
+            found.update(a.name.split(".")[0] for a in node.names)
+    return found
+
+
+def test_nothing_in_the_package_or_the_tasks_imports_the_studies_or_the_scripts():
+    paths = [*FILES.values(), *(REPO_ROOT / "tasks").glob("*.py")]
+    users = {str(p.relative_to(REPO_ROOT)): found for p in paths if (found := _top_level_imports(p) & ABOVE)}
+    assert not users, f"these import what is not installed: {users}"
+
+
 def test_tasks_import_only_the_env_and_below():
     for path in (REPO_ROOT / "tasks").glob("*.py"):
         upward = {dep for dep in _imports(path) - {"tasks"} if _layer(dep) > LAYER_OF["tasks"]}
@@ -148,6 +168,10 @@ def test_console_entry_points_are_the_scripts():
         assert f"from {module} import main" in script.read_text(), name
 
 
-@pytest.mark.parametrize("module", MODULES)
+STUDIES = {str(p.relative_to(REPO_ROOT)): p for p in sorted((REPO_ROOT / "studies").rglob("*.py"))}
+
+
+@pytest.mark.parametrize("module", MODULES + sorted(STUDIES))
 def test_no_module_is_much_over_500_lines(module):
-    assert len(FILES[module].read_text().splitlines()) <= 520, f"{module}: split it along its seams"
+    path = FILES.get(module) or STUDIES[module]
+    assert len(path.read_text().splitlines()) <= 520, f"{module}: split it along its seams"

@@ -127,15 +127,6 @@ def test_a_toy_optimized_hop_replays_in_mujoco():
         (["--floor-json", "floor.json"], "--floor-json needs --grid or --cells"),
         (["--stall-rounds", "11"], "--stall-rounds must be in [0, 10]"),
         (["--restore-steps", "-1"], "--restore-steps must be in [0, 100]"),
-        (["--closed-loop-hops", "-1"], "--closed-loop-hops must be in [0, 100]"),
-        (["--closed-loop-hops", "two"], "invalid int value"),
-        (["--fixed-point"], "--fixed-point needs --closed-loop-hops N > 0"),
-        (["--closed-loop-hops", "2", "--plan"], "--plan, --fp-descent, --fp-phase, --apex-time and --roll-gains need"),
-        (["--closed-loop-hops", "2", "--apex-time"], "--apex-time and --roll-gains need --fixed-point"),
-        (["--closed-loop-hops", "2", "--roll-gains", "0.1", "0.0", "0.3"], "need --fixed-point"),
-        (["--closed-loop-hops", "2", "--fixed-point", "--fp-phase", "1"], "the arrival phase must be in [0, 1)"),
-        (["--closed-loop-hops", "2", "--fixed-point", "--fp-descent", "nan"], "the descent start must be finite"),
-        (["--closed-loop-hops", "2", "--fixed-point", "--roll-gains", "0.1", "0.2"], "expected 3 arguments"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys):
@@ -165,6 +156,23 @@ def test_floor_table_lookup(tmp_path):
     assert power_floor(2.0, 0.5, path) is None
     assert power_floor(None, 0.5, path) is None
     assert power_floor(1.5, 0.5, tmp_path / "missing.json") is None
+
+
+def test_the_floor_table_reads_back_as_hop_solutions():
+    """A cell of the floor table that evaluation reads (hopnewton.FLOOR_TABLE) as a HopSolution, its floor the table's;
+    a command off the table is a one-line error."""
+    import json
+
+    from hopnewton import FLOOR_TABLE
+    from hopnewton.eval.metrics import power_floor
+    from hopnewton.tools.optimal.floor_table import floor_cell
+
+    table = json.loads(FLOOR_TABLE.read_text())
+    sol = floor_cell(table, 1.5, 0.4)
+    assert (sol.vx_cmd_m_s, sol.z_m) == (1.5, 0.4) and sol.x.shape == (2 * sol.n_ctrl + 5,)
+    assert sol.mean_power_w == power_floor(1.5, 0.4)
+    with pytest.raises(ValueError, match=r"no cell \(1\.7 m/s, 0\.4 m\)"):
+        floor_cell(table, 1.7, 0.4)
 
 
 def _hop(vx, z, feasible, power, command=None):
@@ -385,224 +393,3 @@ def test_restore_periodic_closes_a_hop_within_the_bounds():
     cfg.restore_steps = 20
     fixed = solve(_ToyTape(), x0, cfg)
     assert fixed.history[-1]["mu"] == "restore" and np.max(np.abs(fixed.scaled_residual())) < 0.5
-
-
-def _stride_model(n_ctrl: int = 20, seed: int = 0):
-    """A StrideModel with made-up phases, reference and map (a stance at steps 8-12)."""
-    from hopnewton.tools.optimal.closed_loop import STATE_NAMES, STRIDE_INPUTS, STRIDE_OUTPUTS, StrideModel
-
-    rng = np.random.default_rng(seed)
-    no, ns, ni = len(STRIDE_OUTPUTS), len(STATE_NAMES), len(STRIDE_INPUTS)
-    windows = {"descent": (1, 8), "stance": (8, 12), "ascent": (12, 16)}
-    reference = np.column_stack([np.linspace(-0.3, 0.3, n_ctrl), np.full(n_ctrl, 2.0)])
-    s_star = np.array([0.1, -2.0, 1.0, 0.4])
-    y_star = np.concatenate([s_star, [1.0]])
-    y0 = y_star + rng.normal(0.0, 0.02, no)
-    return StrideModel(
-        s_star, y_star, y0, rng.normal(0, 0.5, (no, ns)), rng.normal(0, 0.05, (no, ni)), windows, reference
-    )
-
-
-def test_phase_windows_and_the_touchdown_phase():
-    """The hop's phases from its contact flags; the feed-forward's step runs on from the apex until the touchdown,
-    waits at the step before the optimized touchdown if the foot lands late, and then runs from the touchdown."""
-    from hopnewton.tools.optimal.closed_loop import phase_step, phase_windows
-
-    contact = np.zeros(200, int)
-    contact[83:121] = 1  # touchdown in control step 8, last contact in step 12
-    windows = phase_windows(contact, 20, 5)
-    assert windows == {"descent": (1, 8), "stance": (8, 13), "ascent": (13, 15), "touchdown": 8.3}
-    with pytest.raises(ValueError, match="no stance"):
-        phase_windows(np.zeros(200, int), 20, 5)
-    assert [phase_step(c, None, 8.3) for c in (0, 5, 8, 12)] == [0, 5, 8, 8]  # late touchdown: held
-    assert [phase_step(c, 6.4, 8.3) for c in (7, 8, 10)] == [9, 10, 12]  # early touchdown: the stance pulse moves up
-    assert phase_step(9, 8.3, 8.3) == 9  # on time: the optimized hop's own step
-    # interpolated: shifted by the touchdown time itself, the same before the touchdown
-    assert phase_step(10, 6.4, 8.3, interpolate=True) == pytest.approx(11.9)
-    assert phase_step(10, 8.3, 8.3, interpolate=True) == 10.0 and phase_step(5, None, 8.3, interpolate=True) == 5
-
-
-def test_stride_throttle_signs_windows_and_clipping():
-    """In flight, a body pitched past the reference gets more front than back thrust (front thrust pitches it back),
-    the lean input shifts that reference only in the descent; the pulse scale acts from touchdown to the end of the
-    ascent; the throttles stay in [0, 1]; in stance there is no pitch feedback."""
-    from hopnewton.tools.optimal.closed_loop import STRIDE_STEPS, StrideGains, stride_throttle
-
-    model, gains = _stride_model(), StrideGains()
-    zero = np.zeros(4)
-    ff = np.array([0.2, 0.2])
-    state = np.array([model.reference[3, 0] + 0.05, model.reference[3, 1], 1.0, 0.3, -1.0])
-    u = stride_throttle(3, ff, state, zero, model, gains)
-    assert u[0] > ff[0] > u[1] and u[0] - ff[0] == pytest.approx(gains.pitch * 0.05)
-    np.testing.assert_allclose(stride_throttle(10, ff, state, zero, model, gains), ff)  # stance: feed-forward
-    lean = np.array([0.0, 0.0, 5.0, 0.0])  # the descent's reference 0.05 rad higher: the error vanishes
-    np.testing.assert_allclose(stride_throttle(3, ff, state, lean, model, gains), ff, atol=1e-12)
-    at_14 = stride_throttle(14, ff, state, zero, model, gains)
-    np.testing.assert_allclose(stride_throttle(14, ff, state, lean, model, gains), at_14, atol=1e-12)  # not in ascent
-    pulse = np.array([2.0, 0.0, 0.0, 0.0])
-    on_ref = np.array([*model.reference[10], 1.0, 0.3, 0.0])
-    np.testing.assert_allclose(stride_throttle(10, ff, on_ref, pulse, model, gains), ff * (1 + 2 * STRIDE_STEPS[0]))
-    np.testing.assert_allclose(stride_throttle(3, ff, state, pulse, model, gains), u)  # no pulse in the descent
-    far = np.array([model.reference[3, 0] + 10.0, model.reference[3, 1], 1.0, 0.3, -1.0])
-    assert np.all(stride_throttle(3, np.array([0.9, 0.05]), far, zero, model, gains) == [1.0, 0.0])
-
-
-def test_roll_loop_sign_and_windows():
-    """A body rolled positive (or rolling positive) in flight gets less thrust on its +y rotors and more on its -y
-    ones, the pairs' front/back split kept; in stance the rotors get the pair throttles alone; clipped to [0, 1]."""
-    from hopnewton.tools.optimal.closed_loop import StrideGains, with_roll_loop
-
-    model, gains = _stride_model(), StrideGains()
-    group, side = np.array([0, 1, 1, 0]), np.array([-1.0, -1.0, 1.0, 1.0])
-    pair = np.array([0.3, 0.1])
-    level = np.array([0.0, 0.0, 1.0, 0.3, 0.0, 0.0, 0.0, 0.0])
-    np.testing.assert_allclose(with_roll_loop(pair, 3, level, model, gains, group, side), pair[group])
-    rolled = level.copy()
-    rolled[5], rolled[6] = 0.02, 0.5
-    u = with_roll_loop(pair, 3, rolled, model, gains, group, side)
-    d = gains.roll * 0.02 + gains.roll_rate * 0.5
-    np.testing.assert_allclose(u, pair[group] - d * side)
-    assert u[2] < pair[1] < u[1] and u[3] < pair[0] < u[0]
-    np.testing.assert_allclose(with_roll_loop(pair, 10, rolled, model, gains, group, side), pair[group])  # stance
-    far = level.copy()
-    far[5] = 10.0
-    assert np.all(with_roll_loop(pair, 3, far, model, gains, group, side) == [1.0, 1.0, 0.0, 0.0])
-
-
-def test_stride_inputs_reduce_the_predicted_residual_within_bounds():
-    """The per-hop least squares: its inputs lower the linear model's scaled residual below doing nothing, stay
-    within +-max_input, shrink with the damping, and are zero with max_input = 0 (the feed-forward alone)."""
-    from hopnewton.tools.optimal.closed_loop import OUTPUT_SCALES, StrideGains, stride_inputs
-
-    model = _stride_model(seed=3)
-    s = model.s_star + np.array([0.01, 0.1, -0.02, 0.002])
-
-    def predicted(v):
-        return np.linalg.norm((model.y0 - model.y_star + model.a @ (s - model.s_star) + model.b @ v) / OUTPUT_SCALES)
-
-    v = stride_inputs(model, s, StrideGains(damping=1e-6, max_input=1e3))
-    assert predicted(v) < 0.5 * predicted(np.zeros(4))
-    bounded = stride_inputs(model, s, StrideGains(damping=1e-6, max_input=2.0))
-    assert np.all(np.abs(bounded) <= 2.0 + 1e-9) and predicted(bounded) <= predicted(np.zeros(4))
-    damped = stride_inputs(model, s, StrideGains(damping=100.0, max_input=1e3))
-    assert np.linalg.norm(damped) < np.linalg.norm(v)
-    assert np.all(stride_inputs(model, s, StrideGains(max_input=0.0)) == 0.0)
-    with pytest.raises(ValueError, match="damping"):
-        StrideGains(damping=-1.0)
-
-
-def test_the_stride_controller_holds_a_toy_hop_that_drifts_open_loop():
-    """A low in-place hop from the heuristic start (not optimized: its stance pulse is too weak to keep the apex
-    height) in MuJoCo, apex to apex: open loop the apex sinks hop after hop; under the stride controller (its
-    one-hop model measured in MuJoCo first) the second hop's apex stays within a third of the open loop's error, and
-    the extra pulse costs power."""
-    from hopnewton.tools.optimal.closed_loop import StrideGains, closed_loop, fit_stride_model
-    from hopnewton.tools.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
-
-    z = 0.25
-    n = control_steps(passive_period_s(z))
-    sol = HopSolution(0.0, z, n, initial_guess(n, z, 0.0), 1.0, np.zeros(10), 0.0, 0.0, 0, 0.0)
-    model = fit_stride_model(sol)
-    open_loop = closed_loop(sol, 2, StrideGains(pitch=0.0, pitch_rate=0.0, max_input=0.0), model=model)["summary"]
-    closed = closed_loop(sol, 2, model=model)["summary"]
-    z_open = [h["residual"]["z"] for h in open_loop["per_hop"]]
-    z_closed = [h["residual"]["z"] for h in closed["per_hop"]]
-    assert z_open[1] < z_open[0] < -0.01, z_open  # the open loop sinks: more than 2 units per hop
-    assert abs(z_closed[1]) < abs(z_open[1]) / 3, (z_open, z_closed)
-    assert not closed["fell"] and closed["hops_run"] == 2
-    assert all(h["duration_s"] > 0.5 * sol.period_s for h in closed["per_hop"])
-    assert closed["per_hop"][1]["inputs"][0] > 0.0  # a stronger stance pulse
-    assert closed["mean_power_w"] > open_loop["mean_power_w"]
-
-
-def _toy_hop():
-    """The low in-place hop from the heuristic start (not optimized; its apex sinks open loop)."""
-    from hopnewton.tools.optimal.problem import HopSolution, control_steps, initial_guess, passive_period_s
-
-    z = 0.25
-    n = control_steps(passive_period_s(z))
-    return HopSolution(0.0, z, n, initial_guess(n, z, 0.0), 1.0, np.zeros(10), 0.0, 0.0, 0, 0.0)
-
-
-def test_phase_rule_moves_the_arrival_to_the_fixed_points_phase():
-    """The descent input puts the predicted arrival on the fixed point's phase: to the nearest such time (at most
-    half a millisecond away), or a millisecond later where the nearest would need a negative descent input (clipped
-    away on a descent without feed-forward); nothing where the descent input does not move the arrival."""
-    from hopnewton.tools.optimal.closed_loop import DESCENT, phase_rule
-
-    arrival = {"ds": [0.0, 0.0, 0.0, 500.0], "dv": [0.0, 0.0, 0.3, 0.0, 0.0, 2.0], "v_star": 1.0}
-    h = np.asarray(arrival["dv"])
-    for dz, lean in [(0.0004, 0.0), (-0.0007, 1.0), (0.0013, -2.0)]:
-        ds, dv = np.array([0.0, 0.0, 0.0, dz]), np.array([0.0, 0.0, lean, 0.0, 0.0, 0.0])
-        out = phase_rule(arrival, ds, dv)
-        shift = 500.0 * dz + h @ out
-        assert abs(shift - round(shift)) < 1e-9 and abs(shift - (500.0 * dz + h @ dv)) <= 0.5 + 1e-9
-        np.testing.assert_allclose(np.delete(out, DESCENT), np.delete(dv, DESCENT))
-    low = dict(arrival, v_star=0.0)  # no room below: the next phase, later
-    out = phase_rule(low, np.array([0.0, 0.0, 0.0, 0.0004]), np.zeros(6))
-    assert out[DESCENT] >= 0.0 and 500.0 * 0.0004 + h @ out == pytest.approx(1.0)
-    flat = dict(arrival, dv=[0.0] * 6)
-    np.testing.assert_allclose(phase_rule(flat, np.array([0.0, 0.0, 0.0, 0.0004]), np.ones(6)), np.ones(6))
-
-
-def test_stride_inputs_with_a_gain_feed_back_around_the_fixed_points_inputs():
-    """With a gain (the LQR path): v = v* - K (s - s*) within +-max_input; v* itself at s*, and with max_input = 0."""
-    from hopnewton.tools.optimal.closed_loop import StrideGains, stride_inputs
-
-    model = _stride_model()
-    model.v_star = np.array([1.0, -0.5, 0.2, 0.0])
-    model.gain = np.arange(16.0).reshape(4, 4) / 10.0
-    ds = np.array([0.01, -0.1, 0.02, 0.001])
-    np.testing.assert_allclose(stride_inputs(model, model.s_star, StrideGains()), model.v_star)
-    np.testing.assert_allclose(stride_inputs(model, model.s_star + ds, StrideGains()), model.v_star - model.gain @ ds)
-    assert np.all(np.abs(stride_inputs(model, model.s_star + 100 * ds, StrideGains(max_input=2.0))) <= 2.0)
-    np.testing.assert_allclose(stride_inputs(model, model.s_star + ds, StrideGains(max_input=0.0)), model.v_star)
-
-
-def test_hop_batch_runs_each_env_as_its_own_hop():
-    """Two envs of one batched ApexHopper, from different apexes and with different inputs, run different hops, and
-    the second ends where a single-env hop from its apex with its inputs ends (same state, energy, duration), with
-    the foot's arrival between the last millisecond above the ground and the first at or below it."""
-    from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
-    from hopnewton.tools.optimal.closed_loop import StrideGains, base_model, controlled_step
-    from hopnewton.tools.optimal.replay import apex_state
-
-    sol, gains = _toy_hop(), StrideGains(interpolate=True)
-    batch = ApexHopper(num_envs=2)
-    model = base_model(sol, gains, batch)
-    om = apex_state(sol)[2]
-    starts = [model.s_star, model.s_star + np.array([0.01, 0.0, 0.05, 0.003])]
-    inputs = [np.zeros(6), np.array([2.0, 1.0, 0.0, 0.0, 1.0, 1.0])]
-    states = [start_state(s) for s in starts]
-    batch.reset(np.stack([q for q, _ in states]), np.stack([qd for _, qd in states]), om)
-    hops = batch.hop_batch([controlled_step(sol, v, model, gains, batch) for v in inputs], 2 * sol.n_ctrl)
-    single = ApexHopper()
-    for (q, qd), v, h in list(zip(states, inputs, hops, strict=True))[1:]:  # the perturbed one, with inputs
-        single.reset(q, qd, om)
-        ref = single.hop(controlled_step(sol, v, model, gains, single), 2 * sol.n_ctrl)
-        q1, qd1, _ = single.state()
-        assert h["apex"] and ref["apex"] and h["duration_s"] == ref["duration_s"]
-        np.testing.assert_allclose(h["q"], q1, atol=1e-6)
-        np.testing.assert_allclose(h["qd"], qd1, atol=1e-5)
-        assert h["energy_j"] == pytest.approx(ref["energy_j"], rel=1e-5)
-        k = int(h["arrival_ms"])  # the first millisecond with the foot at or below the ground, 0-based
-        foot = ref["foot_height_m"]
-        assert foot[k] <= 0.0 < foot[k - 1] and np.all(foot[: k - 1] > 0.0)
-    assert hops[0]["energy_j"] != pytest.approx(hops[1]["energy_j"], rel=1e-3)
-
-
-def test_fixed_point_iteration_sets_the_touchdown_phase_and_lowers_the_residual():
-    """The MuJoCo fixed point on the toy hop (its apex sinks by three units a hop, its foot lands at phase 0.49 of
-    MuJoCo's step against the target 0.75): the descent input moves the arrival onto the target phase first, then
-    a Levenberg-Marquardt step lowers the height residual; the worst of the residuals it solves falls by a third."""
-    from hopnewton.tools.optimal.fixed_point import PERIODIC, FixedPointConfig, find_fixed_point
-
-    _model, history = find_fixed_point(_toy_hop(), cfg=FixedPointConfig(iterations=3, batch=10))
-
-    def worst(h):
-        return max(abs(v) for v in list(h["residual"].values())[: PERIODIC + 1])
-
-    first, last = history[0], history[-1]
-    assert abs(first["residual"]["phase"]) > 2.0 and abs(last["residual"]["phase"]) < 0.5, history
-    assert abs(last["residual"]["z"]) < abs(first["residual"]["z"]) - 0.1
-    assert worst(last) < 0.67 * worst(first)

@@ -1,12 +1,17 @@
-"""The floor table of ``scripts/optimal_hop.py`` (docs/optimal_floor.json, read by ``scripts/evaluate.py``): its rows
-and markdown, the merge of re-solved cells into it, and the speed continuations that reach a cell."""
+"""The floor table of ``scripts/optimal_hop.py`` (``hopnewton.FLOOR_TABLE``, docs/optimal_floor.json in a clone, read
+by ``scripts/evaluate.py``): its rows and markdown, the merge of re-solved cells into it, its cells read back as
+``HopSolution``s, and the speed continuations that reach a cell."""
 
 from __future__ import annotations
 
 import math
 import sys
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from hopnewton.tools.optimal.problem import HopSolution
 
 
 def command_line(argv: list[str] | None = None) -> str:
@@ -99,7 +104,7 @@ def floor_markdown(table: dict) -> str:
 
 
 def floor_table(cells: list[dict], argv: list[str] | None = None, command: str | None = "") -> dict:
-    """The summary that ``evaluate.py`` reads (docs/optimal_floor.json): one row per command, each with the command
+    """The summary that ``evaluate.py`` reads (``hopnewton.FLOOR_TABLE``): one row per command, each with the command
     line that made it; ``command`` (default: this process's) is the table's top-level one, None for a merged table."""
     rows = [
         {
@@ -118,3 +123,31 @@ def floor_table(cells: list[dict], argv: list[str] | None = None, command: str |
     if command is not None:
         table = {"command": command or command_line(argv), **table}
     return table
+
+
+def solution_from_record(record: dict) -> HopSolution:
+    """A hop JSON of ``scripts/optimal_hop.py`` (or a floor table's ``details`` cell) as a ``HopSolution``."""
+    from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
+    from hopnewton.tools.optimal.problem import HopSolution
+
+    residual = np.array([record["residual"][k] for k in RESIDUAL_NAMES], np.float64)
+    return HopSolution(
+        record["vx_cmd_m_s"],
+        record["z_m"],
+        int(record["n_ctrl"]),
+        np.asarray(record["x"], np.float64),
+        float(record["mean_power_w"]),
+        residual,
+        float(record.get("tilt_penalty", 0.0)),
+        float("nan"),
+        int(record.get("evaluations", 0)),
+        float(record.get("runtime_s", 0.0)),
+    )
+
+
+def floor_cell(table: dict, vx_m_s: float, z_m: float) -> HopSolution:
+    """The cell (vx_m_s, z_m) of a floor table's ``details`` as a ``HopSolution``."""
+    for c in table["details"]:
+        if abs(c["vx_cmd_m_s"] - vx_m_s) < 1e-6 and abs(c["z_m"] - z_m) < 1e-6:
+            return solution_from_record(c)
+    raise ValueError(f"no cell ({vx_m_s:g} m/s, {z_m:g} m) in the floor table")

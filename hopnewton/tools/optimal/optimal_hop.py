@@ -44,7 +44,9 @@ class OptimalArgs:
     """Print the markdown table of a floor table (--grid's floor.json) and exit; with --out, also draw
     <out>/floor_grid.png (the floor against the speed, per height)."""
     replot: Path | None = None
-    """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy)."""
+    """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy). The
+    hop held in MuJoCo under feedback, the study of docs/OPTIMAL.md's closed loop, is ``python -m studies.optimal.hold``
+    on such a JSON (studies/README.md)."""
     grid: bool = False
     """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each height from 0 m/s up, through the
     --ramp continuation, each speed warm-starting the next)."""
@@ -60,25 +62,6 @@ class OptimalArgs:
     (SolveConfig.restore_steps; 0: none, the behaviour of the grids before it)."""
     replay_hops: int = 3
     """Hops of the open-loop MuJoCo replay."""
-    closed_loop_hops: int = 0
-    """Hops of the closed-loop MuJoCo check (hopnewton.tools.optimal.closed_loop: the stride controller, its one-hop
-    model measured in MuJoCo first) after each solved hop, or of the --replot hop (0: none)."""
-    fixed_point: bool = False
-    """With --closed-loop-hops: the closed loop around MuJoCo's own fixed point near the optimized hop instead of the
-    stride controller (hopnewton.tools.optimal.fixed_point: the fixed point of the one-hop map with the touchdown phase,
-    the phase rule, the LQR on the map there, FP_GAINS' inner loops). The five below, ``shooting.FixedPointRun``'s
-    fields (their defaults this path's): the headline hop held for 20 hops (``HEADLINE_RUN``) takes ``--fp-descent 1
-    --fp-phase 0.87 --apex-time --roll-gains 0.15 0.02 0.3 --plan``."""
-    plan: bool = False
-    """With --fixed-point: each hop's inputs solved in MuJoCo itself (``shooting.shooting_closed_loop``)."""
-    fp_descent: float = 0.0
-    """With --fixed-point: the descent input's start in the fixed-point solve [FP_STEPS units]."""
-    fp_phase: float | None = None
-    """With --fixed-point: the foot's arrival phase at the fixed point (None: ``FixedPointConfig.phase``)."""
-    apex_time: bool = False
-    """With --fixed-point: ``StrideGains(apex_time=True)`` (the feed-forward before the touchdown from the apex)."""
-    roll_gains: tuple[float, ...] | None = None
-    """With --fixed-point: the hops' roll loop (roll, roll_rate, roll_lean of ``StrideGains``; None: FP_GAINS')."""
     policy: str | None = None
     """A checkpoint (or run folder) whose rollout at the command is drawn beside the optimal hop."""
     out: Path | None = None
@@ -86,7 +69,8 @@ class OptimalArgs:
     overwrite: bool = False
     """Write into a non-empty --out."""
     floor_json: Path | None = None
-    """With --grid: also write the floor table here (docs/optimal_floor.json is the one evaluate.py reads)."""
+    """With --grid: also write the floor table here (docs/optimal_floor.json, ``hopnewton.FLOOR_TABLE``, is the one
+    evaluation reads; the wheel carries it)."""
     cells: tuple[tuple[float, float], ...] = ()
     """Solve only these (v_x, z) commands (``--cells V:Z ...``), each by a continuation from the nearest periodic hop
     of the --warm files and the --floor-json table (same height, highest speed not above the command; a cold start
@@ -128,14 +112,6 @@ def parse_args(argv: list[str] | None = None) -> OptimalArgs:
     p.add_argument("--stall-rounds", type=int, help="Adam restarts where L-BFGS-B stalls")
     p.add_argument("--restore-steps", type=int, help=f"residual-only LM steps where not periodic ({d.restore_steps})")
     p.add_argument("--replay-hops", type=int, help=f"hops of the MuJoCo replay (default {d.replay_hops})")
-    p.add_argument("--closed-loop-hops", type=int, help="hops of the closed-loop MuJoCo check (default: none)")
-    p.add_argument("--fixed-point", action="store_true", help="with --closed-loop-hops: around MuJoCo's fixed point")
-    p.add_argument("--plan", action="store_true", help="with --fixed-point: each hop's inputs solved in MuJoCo")
-    p.add_argument("--fp-descent", type=float, help="with --fixed-point: the descent input's start [units]")
-    p.add_argument("--fp-phase", type=float, help="with --fixed-point: the arrival phase at the fixed point (0-1)")
-    p.add_argument("--apex-time", action="store_true", help="with --fixed-point: the feed-forward from the apex")
-    roll_help = "with --fixed-point: the hops' roll loop"
-    p.add_argument("--roll-gains", type=float, nargs=3, metavar=("ROLL", "RATE", "LEAN"), help=roll_help)
     p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
     p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
     p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
@@ -158,13 +134,6 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--z must be in [0.25, 1] m (the body stands at 0.13 m), got {args.z:g}")
     if args.iters < 1 or args.replay_hops < 1:
         raise OptimalError("--iters and --replay-hops must be at least 1")
-    if not 0 <= args.closed_loop_hops <= 100:
-        raise OptimalError(f"--closed-loop-hops must be in [0, 100], got {args.closed_loop_hops}")
-    if args.fixed_point and args.closed_loop_hops == 0:
-        raise OptimalError("--fixed-point needs --closed-loop-hops N > 0")
-    run = fixed_point_run(args)
-    if run != type(run)() and not args.fixed_point:
-        raise OptimalError("--plan, --fp-descent, --fp-phase, --apex-time and --roll-gains need --fixed-point")
     if not 0 <= args.stall_rounds <= 10:
         raise OptimalError(f"--stall-rounds must be in [0, 10], got {args.stall_rounds}")
     if not 0 <= args.restore_steps <= 100:
@@ -191,17 +160,6 @@ def check_args(args: OptimalArgs) -> None:
         raise OptimalError(f"--replot {args.replot} not found")
     if args.policy is not None and not Path(args.policy).exists():
         raise OptimalError(f"--policy {args.policy} not found")
-
-
-def fixed_point_run(args: OptimalArgs):
-    """The --fixed-point options as a ``shooting.FixedPointRun``."""
-    from hopnewton.tools.optimal.shooting import FixedPointRun
-
-    roll = None if args.roll_gains is None else tuple(args.roll_gains)
-    try:
-        return FixedPointRun(args.fp_descent, args.fp_phase, args.apex_time, roll, args.plan)
-    except ValueError as exc:
-        raise OptimalError(f"--fixed-point: {exc}") from None
 
 
 def cell_arg(text: str) -> tuple[float, float]:
@@ -258,17 +216,10 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     )
     policy = None
     if args.policy is not None:
-        policy = _policy_trace(args, vx, z, sol.period_s)
+        policy = policy_trace(args, vx, z, sol.period_s)
         record["policy"] = {"path": str(args.policy), "mean_power_w": policy["mean_power_w"]}
-    closed = closed_loop_check(sol, args, log) if args.closed_loop_hops > 0 else None
-    if closed is not None:
-        record["closed_loop"] = closed["summary"]
     name = fig_name or f"optimal_hop_vx{vx:g}_z{z:g}.png"
-    title = (
-        f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
-        f"{first['mean_power_w']:.2f} W (MuJoCo replay)"
-    )
-    fig_optimal_hop(tape_out, rep, title, args.out / name, policy, closed)
+    fig_optimal_hop(tape_out, rep, hop_title(sol, first["mean_power_w"]), args.out / name, policy)
     record["figure"] = name
     log(
         f"floor v_x {vx:g} m/s, z {z:g} m: {sol.mean_power_w:.3f} W over a {sol.period_s:.2f} s hop "
@@ -279,62 +230,46 @@ def run_command(vx: float, z: float, args: OptimalArgs, warm=None, fig_name: str
     return record, sol
 
 
+def hop_title(sol, replay_w: float, label: str = "") -> str:
+    """The figure's title: the command, the floor and the MuJoCo replay's first hop's power [W]."""
+    return (
+        f"optimal hop, v_x {sol.vx_cmd_m_s:g} m/s, apex {sol.z_m:g} m: {sol.mean_power_w:.2f} W (differentiable), "
+        f"{replay_w:.2f} W (MuJoCo replay){label}"
+    )
+
+
+def load_hop(path: Path, device: str = "cpu", flag: str = "--replot") -> tuple:
+    """A hop JSON this script wrote (one command's, or a cell of a floor table's ``details`` written out as it is) on
+    the tape: its ``HopSolution`` (power, residual and penalty as the tape says) and the tape's readout."""
+    from hopnewton.tools.optimal.problem import HopSolution, to_params, weights
+    from hopnewton.tools.optimal.tape import HopTape, TapeConfig
+
+    try:
+        rec = json.loads(path.read_text())
+        n, vx, z, x = rec["n_ctrl"], rec["vx_cmd_m_s"], rec["z_m"], np.array(rec["x"], np.float64)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise OptimalError(f"{flag} {path}: not a hop JSON of this script ({exc})") from None
+    tape = HopTape(n, z, vx, TapeConfig(device=device))
+    loss, _ = tape.evaluate(to_params(x, n), weights(1.0))
+    out = tape.readout()
+    sol = HopSolution(vx, z, n, x, out["energy_j"] / tape.period_s, out["residual"], out["penalty"], loss, 1, 0.0)
+    return sol, out
+
+
 def replot(args: OptimalArgs) -> tuple[Path, str]:
     """The figure of a hop JSON (one command's, or a cell of a grid's floor.json details) from its solution vector,
     and a line on where the energy goes: stance and flight power, thrust peak (the MuJoCo replay's first hop)."""
     from hopnewton.tools.optimal.figures import fig_optimal_hop
-    from hopnewton.tools.optimal.problem import HopSolution, to_params, weights
     from hopnewton.tools.optimal.replay import replay
-    from hopnewton.tools.optimal.tape import HopTape, TapeConfig
 
-    try:
-        rec = json.loads(args.replot.read_text())
-        n, vx, z, x = rec["n_ctrl"], rec["vx_cmd_m_s"], rec["z_m"], np.array(rec["x"], np.float64)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise OptimalError(f"--replot {args.replot}: not a hop JSON of this script ({exc})") from None
-    tape = HopTape(n, z, vx, TapeConfig(device=args.device))
-    loss, _ = tape.evaluate(to_params(x, n), weights(1.0))
-    out = tape.readout()
-    sol = HopSolution(vx, z, n, x, out["energy_j"] / tape.period_s, out["residual"], out["penalty"], loss, 1, 0.0)
+    sol, out = load_hop(args.replot, args.device)
+    vx, z = sol.vx_cmd_m_s, sol.z_m
     rep = replay(sol, 1, args.device)
-    policy = _policy_trace(args, vx, z, sol.period_s) if args.policy is not None else None
-    closed = closed_loop_check(sol, args, print) if args.closed_loop_hops > 0 else None
-    if closed is not None:
-        path = args.out / f"closed_loop_vx{vx:g}_z{z:g}.json"
-        record = {"hop": str(args.replot), "command": command_line(args.argv), **closed["summary"]}
-        path.write_text(json.dumps(record, indent=1, default=jsonable))
-        print(f"wrote {path}")
+    policy = policy_trace(args, vx, z, sol.period_s) if args.policy is not None else None
     label = f", policy {policy['mean_power_w']:.2f} W" if policy is not None else ""
-    title = (
-        f"optimal hop, v_x {vx:g} m/s, apex {z:g} m: {sol.mean_power_w:.2f} W (differentiable), "
-        f"{rep['hops'][0]['mean_power_w']:.2f} W (MuJoCo replay){label}"
-    )
-    path = fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy, closed)
-    return path, energy_split(rep, n * 10, policy)
-
-
-def closed_loop_check(sol, args: OptimalArgs, log=print) -> dict:
-    """``args.closed_loop_hops`` hops of the optimized hop in MuJoCo under the stride controller, or with
-    ``args.fixed_point`` around MuJoCo's own fixed point (``shooting.fixed_point_closed_loop``: its report in the
-    summary's ``fixed_point``; the LQR, or with --plan each hop planned in MuJoCo); logs one line."""
-    from hopnewton.tools.optimal.closed_loop import closed_loop
-
-    if args.fixed_point:
-        from hopnewton.tools.optimal.shooting import fixed_point_closed_loop
-
-        out = fixed_point_closed_loop(sol, args.closed_loop_hops, fixed_point_run(args), args.device, log)
-        fp = out["summary"]["fixed_point"]["fixed_point"]
-        log(f"  fixed point: {fp['worst_periodic_units']:.3f} units, {fp['power_w']:.4f} W")
-    else:
-        out = closed_loop(sol, args.closed_loop_hops, device=args.device, log=log)
-    s = out["summary"]
-    worst = ", ".join(f"{r:.2f}" for r in s["max_scaled_residual_per_hop"])
-    log(
-        f"closed loop in MuJoCo, {s['hops_run']} of {s['hops']} hops{' (fell)' if s['fell'] else ''}: "
-        f"{s['mean_power_w']:.3f} W ({100 * s['excess_over_floor']:+.1f} % over the floor), "
-        f"{s['periodic_hops']} hops within one unit; worst residual per hop [units]: {worst}"
-    )
-    return out
+    title = hop_title(sol, rep["hops"][0]["mean_power_w"], label)
+    path = fig_optimal_hop(out, rep, title, args.out / f"optimal_hop_vx{vx:g}_z{z:g}.png", policy)
+    return path, energy_split(rep, sol.n_ctrl * 10, policy)
 
 
 def energy_split(rep: dict, n_ms: int, policy: dict | None) -> str:
@@ -352,7 +287,9 @@ def energy_split(rep: dict, n_ms: int, policy: dict | None) -> str:
     return text + (f"; policy {policy['mean_power_w']:.2f} W" if policy is not None else "")
 
 
-def _policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict:
+def policy_trace(args: OptimalArgs, vx: float, z: float, period_s: float) -> dict:
+    """``args.policy``'s rollout at the command (one env, 6 s, on ``args.device``) as ``figures.policy_hops``' traces of
+    its last hop, with its mean power [W]."""
     import tempfile
 
     from hopnewton.eval.evaluate import evaluate

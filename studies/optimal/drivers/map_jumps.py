@@ -11,15 +11,15 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
-from hopnewton.tools.optimal.closed_loop import (
+from hopnewton.tools.optimal.floor_table import solution_from_record
+from hopnewton.tools.optimal.replay import apex_state
+from studies.optimal.closed_loop import (
     OUTPUT_SCALES,
     StrideGains,
     base_model,
     controlled_step,
-    solution_from_record,
 )
-from hopnewton.tools.optimal.fixed_point import evaluate_hops
-from hopnewton.tools.optimal.replay import apex_state
+from studies.optimal.fixed_point import evaluate_hops
 
 np.set_printoptions(linewidth=160, precision=2, suppress=True)
 vx, z = float(sys.argv[2]), float(sys.argv[3])

@@ -11,15 +11,17 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
+from hopnewton import FLOOR_TABLE
 from hopnewton.tools.optimal.apex_hops import ApexHopper
-from hopnewton.tools.optimal.closed_loop import OUTPUT_SCALES, floor_cell, phase_rule, record_run
-from hopnewton.tools.optimal.fixed_point import evaluate_hops
+from hopnewton.tools.optimal.floor_table import floor_cell
+from studies.optimal.closed_loop import OUTPUT_SCALES, phase_rule, record_run
+from studies.optimal.fixed_point import evaluate_hops
 
 np.set_printoptions(linewidth=160, precision=3, suppress=True)
 rec = json.load(open(sys.argv[1]))
 model, gains = record_run(rec)
 vx, z = float(sys.argv[2]), float(sys.argv[3])
-sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
+sol = floor_cell(json.loads(FLOOR_TABLE.read_text()), vx, z)
 k = int(sys.argv[4])
 amps = np.array([-1, -0.6, -0.3, -0.1, 0, 0.1, 0.3, 0.6, 1.0])
 h = ApexHopper(num_envs=len(amps))

@@ -5,26 +5,26 @@ own fixed point: the Levenberg-Marquardt fixed point of the one-hop map with the
 units, default 0; with BRAKE > 0 the compression residual is on: the leg kept off its end-stop,
 ``FixedPointConfig(compression_speed_scale=0.05)``), the map there by central differences and its eigenvalues, the
 LQR gain, then HOPS hops under three controllers: the fixed point's inputs alone, the touchdown-phase rule alone, the
-phase rule with the LQR; the record goes to fixed_point_<V>_<Z>.json beside this script (with PITCH PITCH_RATE, the
-inner pitch loop's gains instead of FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name; with DESCENT, the descent
-input starting there, and _descent<DESCENT> in the name; with PHASE, ``FixedPointConfig.phase``, and _phase<PHASE>;
-with apex, ``StrideGains(apex_time=True)`` and the start's v_z in the phase rule, and _apex)."""
+phase rule with the LQR; the record goes to docs/optimal_logs/closed_loop/fixed_point_<V>_<Z>.json (with PITCH
+PITCH_RATE, the inner pitch loop's gains instead of FP_GAINS', and _pitch<PITCH>_<PITCH_RATE> in the name; with
+DESCENT, the descent input starting there, and _descent<DESCENT> in the name; with PHASE, ``FixedPointConfig.phase``,
+and _phase<PHASE>; with apex, ``StrideGains(apex_time=True)`` and the start's v_z in the phase rule, and _apex)."""
 
 import json
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.tools.optimal.closed_loop import closed_loop, solution_from_record
-from hopnewton.tools.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
-from hopnewton.tools.optimal.floor_table import jsonable
+from hopnewton.tools.optimal.floor_table import jsonable, solution_from_record
 from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
 from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
+from studies.optimal import LOGS
+from studies.optimal.closed_loop import closed_loop
+from studies.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
 
 np.set_printoptions(linewidth=160, precision=3, suppress=True)
 vx, z, hops = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
@@ -81,6 +81,6 @@ for name, g in [
             f"  hop {k + 1}: worst {h['max_scaled_residual']:.2f} units ({RESIDUAL_NAMES[int(np.argmax(np.abs(r)))]}), "
             f"{h['mean_power_w']:.4f} W, {h['duration_s']:.3f} s, inputs {np.round(h['inputs'], 2).tolist()}"
         )
-out = Path(__file__).with_name(f"fixed_point_{vx:g}_{z:g}{'_brake' if brake > 0 else ''}{tag}.json")
+out = LOGS / "closed_loop" / f"fixed_point_{vx:g}_{z:g}{'_brake' if brake > 0 else ''}{tag}.json"
 out.write_text(json.dumps({"command": " ".join(sys.argv), "report": report, "runs": runs}, indent=1, default=jsonable))
 print(f"wrote {out.name}")

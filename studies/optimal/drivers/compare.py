@@ -1,7 +1,7 @@
 # ruff: noqa: E402  (warp.config is set before the hopnewton imports)
 """One hop JSON (or a floor table's cell: FILE V Z) in MuJoCo, apex to apex: the stride model's fit, then N hops
-under three controllers (open loop; the inner pitch and roll loops alone; the stride controller with them, the
---closed-loop-hops default), and the one-hop map's jump: one feed-forward hop from the optimized apex and from
+under three controllers (open loop; the inner pitch and roll loops alone; the stride controller with them, what
+``hold`` runs without --fixed-point), and the one-hop map's jump: one feed-forward hop from the optimized apex and from
 0.5 mm above it."""
 
 import json
@@ -13,7 +13,11 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.tools.optimal.apex_hops import ApexHopper
-from hopnewton.tools.optimal.closed_loop import (
+from hopnewton.tools.optimal.floor_table import solution_from_record
+from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
+from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
+from hopnewton.tools.optimal.replay import apex_state
+from studies.optimal.closed_loop import (
     OUTPUT_SCALES,
     STATE_STEPS,
     StrideGains,
@@ -21,11 +25,7 @@ from hopnewton.tools.optimal.closed_loop import (
     boundary_state,
     closed_loop,
     fit_stride_model,
-    solution_from_record,
 )
-from hopnewton.tools.optimal.kernels import RESIDUAL_NAMES
-from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
-from hopnewton.tools.optimal.replay import apex_state
 
 data = json.load(open(sys.argv[1]))
 if "details" in data:

@@ -15,8 +15,10 @@ import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
 from hopnewton.tools.optimal.apex_hops import ApexHopper
-from hopnewton.tools.optimal.closed_loop import base_model, solution_from_record
-from hopnewton.tools.optimal.fixed_point import (
+from hopnewton.tools.optimal.floor_table import solution_from_record
+from hopnewton.tools.optimal.replay import apex_state
+from studies.optimal.closed_loop import base_model
+from studies.optimal.fixed_point import (
     FP_GAINS,
     FP_UNKNOWNS,
     PERIODIC,
@@ -25,7 +27,6 @@ from hopnewton.tools.optimal.fixed_point import (
     evaluate_hops,
     fp_residual,
 )
-from hopnewton.tools.optimal.replay import apex_state
 
 np.set_printoptions(linewidth=200, precision=2, suppress=True)
 vx, z = float(sys.argv[2]), float(sys.argv[3])

@@ -21,7 +21,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from hopnewton.tools.optimal.apex_hops import start_state
-from hopnewton.tools.optimal.closed_loop import (
+from hopnewton.tools.optimal.problem import HopSolution
+from studies.optimal.closed_loop import (
     DESCENT,
     FP_INPUTS,
     OUTPUT_SCALES,
@@ -36,7 +37,6 @@ from hopnewton.tools.optimal.closed_loop import (
     hop_traces,
     stride_inputs,
 )
-from hopnewton.tools.optimal.problem import HopSolution
 
 SHOT_INPUTS = tuple(k for k in range(len(FP_INPUTS)) if k != DESCENT)
 """Indices into FP_INPUTS of the inputs solved for per hop (all but the descent, which the phase rule sets)."""
@@ -65,7 +65,7 @@ def _units(q: np.ndarray, qd: np.ndarray, duration_s: float, model: StrideModel)
 
 def _candidates(model: StrideModel, s: np.ndarray, inputs: list[np.ndarray]) -> list[np.ndarray]:
     """The inputs with the descent input set by the phase rule for the apex state s (STATE_NAMES and v_z)."""
-    from hopnewton.tools.optimal.closed_loop import phase_rule
+    from studies.optimal.closed_loop import phase_rule
 
     ds = s[:4] - model.s_star
     return [model.v_star + phase_rule(model.arrival, ds, v - model.v_star, float(s[4])) for v in inputs]
@@ -174,7 +174,7 @@ def shooting_closed_loop(
 
 @dataclass(frozen=True)
 class FixedPointRun:
-    """How ``scripts/optimal_hop.py --fixed-point`` finds MuJoCo's fixed point and holds the hop around it. The
+    """How ``python -m studies.optimal.hold --fixed-point`` finds MuJoCo's fixed point and holds the hop around it. The
     defaults are the plain --fixed-point path's (FP_GAINS, ``FixedPointConfig()``, the LQR); ``HEADLINE_RUN`` is what
     the headline hop (1.5 m/s, 0.4 m) needs to repeat for 20 hops (docs/OPTIMAL.md)."""
 
@@ -202,7 +202,7 @@ class FixedPointRun:
 
 HEADLINE_RUN = FixedPointRun(descent=1.0, phase=0.87, apex_time=True, roll=(0.15, 0.02, 0.3), plan=True)
 """The headline hop held for 20 of 20 hops at 1.0611 W, +3.2 % over the floor (docs/optimal_logs/closed_loop:
-fixed_point.py's ``... 1.0 0.1 1 0.87 apex`` and shooting.py's ``... 0.15 0.02 0.3``)."""
+drivers/fixed_point.py's ``... 1.0 0.1 1 0.87 apex`` and drivers/shooting.py's ``... 0.15 0.02 0.3``)."""
 
 
 def fixed_point_closed_loop(
@@ -212,7 +212,7 @@ def fixed_point_closed_loop(
     says), then ``hops`` hops around it under the LQR (``closed_loop.closed_loop``) or, with ``run.plan``, planned
     (``shooting_closed_loop``): the traces of all hops and ``summary`` (the fixed point's report in its
     ``fixed_point``)."""
-    from hopnewton.tools.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
+    from studies.optimal.fixed_point import FP_GAINS, FP_UNKNOWNS, FixedPointConfig, fixed_point_model
 
     run = run or FixedPointRun()
     gains = replace(FP_GAINS, apex_time=True) if run.apex_time else FP_GAINS

@@ -48,7 +48,7 @@ STRIDE_STEPS = np.array([0.05, 0.005, 0.01, 0.01])
 of front-minus-back differential in stance; 0.01 rad added to the pitch reference of the descending flight (the
 touchdown lean: foot placement) and of the ascending flight."""
 FP_INPUTS = (*STRIDE_INPUTS, "brake", "descent")
-"""The inputs of the MuJoCo fixed point (``fixed_point.py``): STRIDE_INPUTS and two more, each added to both pairs'
+"""The inputs of the MuJoCo fixed point (``fixed_point``): STRIDE_INPUTS and two more, each added to both pairs'
 throttles: "brake", over BRAKE_WINDOW around the touchdown (thrust against the compression: the headline hop's leg
 strikes its end-stop at about 0.9 m/s in MuJoCo), and "descent", over the descending flight before that window (it
 moves the touchdown's time: ``fixed_point``'s touchdown-phase rule)."""
@@ -127,14 +127,14 @@ class StrideModel:
     """The feed-forward hop's pitch and pitch rate at the start of each control step (n_ctrl, 2): the inner loop's
     reference."""
     v_star: np.ndarray = field(default_factory=lambda: np.zeros(len(STRIDE_INPUTS)))
-    """The inputs of the hop at s_star (zero: the feed-forward; a MuJoCo fixed point's, ``fixed_point.py``)."""
+    """The inputs of the hop at s_star (zero: the feed-forward; a MuJoCo fixed point's, ``fixed_point``)."""
     omega0: np.ndarray | None = None
     """Rotor-pair speeds / omega_max at s_star (None: the optimized hop's)."""
     gain: np.ndarray | None = None
     """Per-hop state feedback v = v_star - gain (s - s_star) (len(v_star), len(STATE_NAMES)) instead of the
     least squares (``stride_inputs``); None: the least squares."""
     arrival: dict | None = None
-    """The touchdown-phase rule (with FP_INPUTS, ``fixed_point.phase_rule``): the foot's arrival at s_star
+    """The touchdown-phase rule (with FP_INPUTS, ``phase_rule``): the foot's arrival at s_star
     (``t_ms``, since the apex) and its derivatives by the apex state and the inputs (``ds``, ``dv``) [ms]."""
 
     def to_json(self) -> dict:
@@ -149,18 +149,10 @@ class StrideModel:
 
 
 def record_run(record: dict, name: str = "phase rule and LQR") -> tuple[StrideModel, StrideGains]:
-    """The model and gains of the run ``name`` of a fixed-point record (docs/optimal_logs/closed_loop/fixed_point.py's
-    JSON: ``runs``, each a ``closed_loop_summary``)."""
+    """The model and gains of the run ``name`` of a fixed-point record (``drivers/fixed_point.py``'s JSON,
+    docs/optimal_logs/closed_loop/fixed_point_*.json: ``runs``, each a ``closed_loop_summary``)."""
     run = record["runs"][name]
     return StrideModel.from_json(run["model"]), StrideGains(**run["gains"])
-
-
-def floor_cell(table: dict, vx_m_s: float, z_m: float) -> HopSolution:
-    """The cell (vx_m_s, z_m) of a floor table's ``details`` (docs/optimal_floor.json) as a ``HopSolution``."""
-    for c in table["details"]:
-        if abs(c["vx_cmd_m_s"] - vx_m_s) < 1e-6 and abs(c["z_m"] - z_m) < 1e-6:
-            return solution_from_record(c)
-    raise ValueError(f"no cell ({vx_m_s:g} m/s, {z_m:g} m) in the floor table")
 
 
 def phase_windows(contact_ms: np.ndarray, n_ctrl: int, tail_steps: int) -> dict:
@@ -475,20 +467,3 @@ def closed_loop_summary(per_hop: list[dict], solution: HopSolution, gains, model
         "gains": asdict(gains),
         "model": model.to_json(),
     }
-
-
-def solution_from_record(record: dict) -> HopSolution:
-    """A hop JSON of ``scripts/optimal_hop.py`` (or a floor table's ``details`` cell) as a ``HopSolution``."""
-    residual = np.array([record["residual"][k] for k in RESIDUAL_NAMES], np.float64)
-    return HopSolution(
-        record["vx_cmd_m_s"],
-        record["z_m"],
-        int(record["n_ctrl"]),
-        np.asarray(record["x"], np.float64),
-        float(record["mean_power_w"]),
-        residual,
-        float(record.get("tilt_penalty", 0.0)),
-        float("nan"),
-        int(record.get("evaluations", 0)),
-        float(record.get("runtime_s", 0.0)),
-    )

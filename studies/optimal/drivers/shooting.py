@@ -5,7 +5,7 @@ fixed_point_<V>_<Z>*.json of fixed_point.py, its cell; ``shooting.shooting_close
 gains, with the roll loop's gains ROLL ROLL_RATE ROLL_LEAN where given, and _roll<ROLL>_<ROLL_RATE>_<ROLL_LEAN> in
 the name): per hop the worst residual, the power, the planned and the achieved next apex (outputs - the fixed point's,
 in units; the two agree where the planning envs run the main hopper's hop exactly) and the inputs. The record goes to
-shooting_<V>_<Z>.json beside this script."""
+docs/optimal_logs/closed_loop/shooting_<V>_<Z>.json."""
 
 import json
 import sys
@@ -16,9 +16,11 @@ from pathlib import Path
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
-from hopnewton.tools.optimal.closed_loop import floor_cell, record_run
-from hopnewton.tools.optimal.floor_table import jsonable
-from hopnewton.tools.optimal.shooting import shooting_closed_loop
+from hopnewton import FLOOR_TABLE
+from hopnewton.tools.optimal.floor_table import floor_cell, jsonable
+from studies.optimal import LOGS
+from studies.optimal.closed_loop import record_run
+from studies.optimal.shooting import shooting_closed_loop
 
 rec = json.load(open(sys.argv[1]))
 model, gains = record_run(rec)
@@ -28,7 +30,7 @@ if len(sys.argv) > 7:
     roll, rate, lean = (float(a) for a in sys.argv[5:8])
     gains, tag = replace(gains, roll=roll, roll_rate=rate, roll_lean=lean), "_roll" + "_".join(sys.argv[5:8])
 print(f"roll loop: {gains.roll:g} per rad, {gains.roll_rate:g} per rad/s, {gains.roll_lean:g} rad per m/s of v_y")
-sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
+sol = floor_cell(json.loads(FLOOR_TABLE.read_text()), vx, z)
 print(
     f"{Path(sys.argv[1]).name}: fixed point {rec['report']['fixed_point']['power_w']:.4f} W, floor "
     f"{sol.mean_power_w:.4f} W; outputs (pitch, pitch rate, v_x, z, mean v_x) - the fixed point's, in units"
@@ -40,6 +42,6 @@ print(
     f"% over the floor) over the hops before a fall, {s['periodic_hops']} hops within one unit "
     f"({time.perf_counter() - t0:.0f} s)"
 )
-out = Path(__file__).with_name(f"shooting_{vx:g}_{z:g}{tag}.json")
+out = LOGS / "closed_loop" / f"shooting_{vx:g}_{z:g}{tag}.json"
 out.write_text(json.dumps({"command": " ".join(sys.argv), "summary": s}, indent=1, default=jsonable))
 print(f"wrote {out.name}")

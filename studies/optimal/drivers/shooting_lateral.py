@@ -12,11 +12,13 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
+from hopnewton import FLOOR_TABLE
 from hopnewton.physics.rotations import euler_zyx
 from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
-from hopnewton.tools.optimal.closed_loop import controlled_step, floor_cell, record_run
+from hopnewton.tools.optimal.floor_table import floor_cell
 from hopnewton.tools.optimal.problem import RESIDUAL_SCALES
 from hopnewton.tools.optimal.replay import hop_residual
+from studies.optimal.closed_loop import controlled_step, record_run
 
 rec = json.load(open(sys.argv[1]))
 model, gains = record_run(rec)
@@ -24,7 +26,7 @@ if len(sys.argv) > 7:
     gains = replace(gains, roll=float(sys.argv[5]), roll_rate=float(sys.argv[6]), roll_lean=float(sys.argv[7]))
 shot = json.load(open(sys.argv[2]))["summary"]
 vx, z = float(sys.argv[3]), float(sys.argv[4])
-sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
+sol = floor_cell(json.loads(FLOOR_TABLE.read_text()), vx, z)
 print(
     f"roll loop {gains.roll:g}, {gains.roll_rate:g}, {gains.roll_lean:g}; at each hop's start: v_z [m/s], roll [rad], "
     "roll rate [rad/s], v_y [m/s], yaw [rad], y [m]; the hop's worst residual [units] (the run's)"

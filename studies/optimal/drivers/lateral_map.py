@@ -14,18 +14,19 @@ import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING
+from hopnewton import FLOOR_TABLE
 from hopnewton.tools.optimal.apex_hops import ApexHopper, start_state
-from hopnewton.tools.optimal.closed_loop import (
+from hopnewton.tools.optimal.floor_table import floor_cell
+from studies.optimal.closed_loop import (
     boundary_state,
     controlled_step,
-    floor_cell,
     record_run,
 )
 
 rec = json.load(open(sys.argv[1]))
 model, gains = record_run(rec)
 vx, z = float(sys.argv[2]), float(sys.argv[3])
-sol = floor_cell(json.load(open("docs/optimal_floor.json")), vx, z)
+sol = floor_cell(json.loads(FLOOR_TABLE.read_text()), vx, z)
 settings = [(0.15, 0.02, lean) for lean in (0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)]
 settings += [(0.15, 0.02, 0.3)] + [(0.3, 0.04, lean) for lean in (0.25, 0.3, 0.35, 0.4, 0.5, 1.0, 2.0)]
 settings += [(0.6, 0.08, 0.6), (0.6, 0.08, 1.0), (0.6, 0.08, 2.0)]

@@ -31,7 +31,9 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from hopnewton.tools.optimal.apex_hops import start_state
-from hopnewton.tools.optimal.closed_loop import (
+from hopnewton.tools.optimal.problem import HopSolution
+from hopnewton.util.fields import check_numbers
+from studies.optimal.closed_loop import (
     DESCENT,
     FP_INPUTS,
     OUTPUT_SCALES,
@@ -44,8 +46,6 @@ from hopnewton.tools.optimal.closed_loop import (
     hop_outputs,
     phase_rule,
 )
-from hopnewton.tools.optimal.problem import HopSolution
-from hopnewton.util.fields import check_numbers
 
 FP_UNKNOWNS = ("pitch", "pitch_rate", "vx", *FP_INPUTS)
 """The fixed point's unknowns: the apex state's first three (in OUTPUT_SCALES units from the optimized apex) and

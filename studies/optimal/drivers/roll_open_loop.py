@@ -1,4 +1,4 @@
-"""A grid cell's hop (docs/optimal_floor.json, V Z) open loop in MuJoCo, apex to apex: the lateral state per apex."""
+"""A grid cell's hop (the floor table, V Z) open loop in MuJoCo, apex to apex: the lateral state per apex."""
 
 import json
 import math
@@ -6,12 +6,14 @@ import sys
 
 import numpy as np
 
+from hopnewton import FLOOR_TABLE
 from hopnewton.tools.optimal.apex_hops import ApexHopper
-from hopnewton.tools.optimal.closed_loop import _ff, solution_from_record
+from hopnewton.tools.optimal.floor_table import solution_from_record
 from hopnewton.tools.optimal.problem import throttles
 from hopnewton.tools.optimal.replay import apex_state
+from studies.optimal.closed_loop import _ff
 
-d = json.load(open("docs/optimal_floor.json"))["details"]
+d = json.loads(FLOOR_TABLE.read_text())["details"]
 rec = next(c for c in d if c["vx_cmd_m_s"] == float(sys.argv[1]) and c["z_m"] == float(sys.argv[2]))
 sol = solution_from_record(rec)
 h = ApexHopper()
