@@ -1,7 +1,7 @@
 """The main simulator hop by hop from apex to apex: ``HopperSim`` (SolverMuJoCo, 1 ms) through the env's own motor
 kernel at the env's 10 ms control rate. A hop ends at its apex: the first millisecond of flight with v_z <= 0 after a
-flight millisecond with v_z > 0 that followed the stance; the next hop's control steps start there. The closed-loop
-check (``closed_loop.py``) runs on it; the open-loop replay (``replay.py``) keeps fixed hop boundaries at k T."""
+flight millisecond with v_z > 0 that followed the stance; the next hop's control steps start there. The closed loop
+(studies/optimal/closed_loop.py) runs on it; the open-loop replay (``replay.py``) keeps fixed hop boundaries at k T."""
 
 from __future__ import annotations
 

@@ -36,7 +36,7 @@ def fig_optimal_hop(
 ) -> Path:
     """Five panels against time, over one period; ``tape_out`` from HopTape.readout, ``replay_out`` from replay.replay
     (its first hop; the open-loop replay drifts off in the later ones, which the JSON reports); ``closed`` from
-    closed_loop.closed_loop (its hops run on, drawn over the same period from the start)."""
+    studies/optimal/closed_loop.py's closed_loop (its hops run on, drawn over the same period from the start)."""
     import matplotlib
 
     matplotlib.use("Agg")
