@@ -96,9 +96,11 @@ def test_nested_layers_are_timed_together_and_none_beats_the_one_it_contains(tmp
 
 def test_the_report_names_the_commit_given_by_the_gpu_call(monkeypatch):
     """A GPU host's copy of the tree carries a stale .git: the commit comes from $HOPNEWTON_COMMIT, as in training."""
-    from hopnewton.tools.benchmark.report import _git
+    from hopnewton.util.host import commit_state, git_commit
 
     monkeypatch.setenv("HOPNEWTON_COMMIT", "4234dcb")
-    assert _git() == {"commit": "4234dcb", "dirty": None}
+    assert commit_state() == ("4234dcb", None)  # the benchmark's meta["git"]
+    assert git_commit() == "4234dcb"  # training's record.json and the sweep
     monkeypatch.delenv("HOPNEWTON_COMMIT")
-    assert _git()["commit"] not in (None, "4234dcb")
+    assert commit_state()[0] not in (None, "4234dcb")
+    assert git_commit().split("-")[0] == commit_state()[0]

@@ -13,14 +13,12 @@ from __future__ import annotations
 import copy
 import json
 import os
-import platform
-import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hopnewton import REPO_ROOT, quiet_warp
+from hopnewton import quiet_warp
 from hopnewton.rl.checkpoints import TrainError, build_runner, check_checkpoint, load_checkpoint
 from hopnewton.rl.resume import continuation, whole_record
 from hopnewton.rl.train_args import (
@@ -34,42 +32,14 @@ from hopnewton.rl.train_args import (
 )
 from hopnewton.util.cli import first_line
 from hopnewton.util.config_tree import to_jsonable
+from hopnewton.util.host import device_name, git_commit
 
 if TYPE_CHECKING:
     from hopnewton.env.config import EnvConfig
 
 
-def git_commit() -> str:
-    """$HOPNEWTON_COMMIT when set, else HEAD of the checkout (with ``-dirty`` for uncommitted changes), else unknown.
-    A GPU host gets a copy of the working tree whose .git (if any) is not this checkout's: the caller names the
-    commit in the variable (seen: the copy's own .git reported the session's first commit)."""
-    if os.environ.get("HOPNEWTON_COMMIT"):
-        return os.environ["HOPNEWTON_COMMIT"]
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        return head + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def world_size() -> int:
     return int(os.environ.get("WORLD_SIZE", "1"))
-
-
-def device_name(device: str) -> str:
-    import torch
-
-    if device.startswith("cuda"):
-        return torch.cuda.get_device_name(torch.device(device))
-    return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
 def run_record(

@@ -344,7 +344,7 @@ def run_sweep(args) -> list[dict]:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SweepError(f"--out {args.out}: cannot make the folder ({exc.strerror})") from None
-    from hopnewton.rl.train import git_commit
+    from hopnewton.util.host import git_commit
 
     commit = git_commit()  # the project's, not the tree copy's (which has no .git)
     trees = {}

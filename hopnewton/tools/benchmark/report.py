@@ -13,9 +13,9 @@ import subprocess
 import time
 from pathlib import Path
 
-from hopnewton import REPO_ROOT
 from hopnewton.tools.benchmark.config import MEASUREMENTS, RAW, BenchConfig
 from hopnewton.tools.benchmark.measure import CONTAINS
+from hopnewton.util import host
 
 
 def _slug(text: str) -> str:
@@ -23,13 +23,13 @@ def _slug(text: str) -> str:
 
 
 def device_name(device: str) -> str:
-    """A short name for the output folder: "cpu", or the GPU's name (e.g. "nvidia-h100-80gb-hbm3")."""
+    """A short name for the output folder: "cpu", or the GPU's name (:func:`hopnewton.util.host.device_name`) as a
+    slug (e.g. "nvidia-h100-80gb-hbm3")."""
     import warp as wp
 
-    dev = wp.get_device(device)
-    if not dev.is_cuda:
+    if not wp.get_device(device).is_cuda:
         return "cpu"
-    return _slug(dev.name)
+    return _slug(host.device_name(device))
 
 
 def _nvidia_smi() -> str | None:
@@ -45,23 +45,6 @@ def _nvidia_smi() -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return f"{query}: {out.stdout.strip()}" if out.returncode == 0 else None
-
-
-def _git() -> dict:
-    """The commit measured: $HOPNEWTON_COMMIT when set (a GPU host's copy of the tree has no .git of its own, or a
-    stale one), else the checkout's HEAD and whether tracked files differ from it."""
-    if os.environ.get("HOPNEWTON_COMMIT"):
-        return {"commit": os.environ["HOPNEWTON_COMMIT"], "dirty": None}
-
-    def git(*args):
-        try:
-            out = subprocess.run(["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10, check=False)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return out.stdout.strip() if out.returncode == 0 else None
-
-    status = git("status", "--porcelain", "--untracked-files=no")
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(status) if status is not None else None}
 
 
 def _cpu_model() -> str:
@@ -96,6 +79,7 @@ def collect_meta(cfg: BenchConfig) -> dict:
         except md.PackageNotFoundError:
             versions[pkg] = None
     dev = wp.get_device(cfg.device)
+    commit, dirty = host.commit_state()
     meta = {
         "timestamp": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "command": "python scripts/benchmark.py " + " ".join(cfg.argv),
@@ -105,7 +89,7 @@ def collect_meta(cfg: BenchConfig) -> dict:
         "platform": platform.platform(),
         "cpu": _cpu_model(),
         "cpu_cores": _num_cores(),
-        "git": _git(),
+        "git": {"commit": commit, "dirty": dirty},
         "settings": {
             k: (str(v) if isinstance(v, Path) else v)
             for k, v in dataclasses.asdict(cfg).items()
@@ -115,7 +99,7 @@ def collect_meta(cfg: BenchConfig) -> dict:
     if dev.is_cuda:
         driver = wp.get_cuda_driver_version()
         meta["cuda"] = {
-            "torch_device_name": torch.cuda.get_device_name(torch.device(cfg.device)),
+            "torch_device_name": host.device_name(cfg.device),
             "driver_version": ".".join(str(x) for x in driver) if isinstance(driver, tuple) else driver,
             "torch_cuda": torch.version.cuda,
             "warp_toolkit": wp.get_cuda_toolkit_version(),
