@@ -76,7 +76,9 @@ def test_default_outputs_are_outside_docs():
     finally:
         for p in (first, *reversed(made)):
             p.rmdir()
-    assert xp.default_out_dir(Path("logs/t/run/model_5.pt")) == Path("logs/t/run/exported_model_5")
+    from hopnewton.rl.export import default_out_dir
+
+    assert default_out_dir(Path("logs/t/run/model_5.pt")) == Path("logs/t/run/exported_model_5")
     assert fuzz.parse_args([])[1] is None  # the fuzz writes nothing unless --json is given
 
 

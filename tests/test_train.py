@@ -286,9 +286,9 @@ def test_torchrun_rank_picks_its_gpu_and_seed(monkeypatch):
 
 
 def test_export_checkpoint_matches_end_of_run_export(first_run, tmp_path):
-    from hopnewton.apps.export_policy import export
+    from hopnewton.rl.export import export_checkpoint
 
-    paths = export(first_run / "model_1.pt", tmp_path / "exp")
+    paths = export_checkpoint(first_run / "model_1.pt", tmp_path / "exp")
     obs = torch.randn(5, 18)
     a = torch.jit.load(str(paths["jit"]))(obs)
     b = torch.jit.load(str(first_run / "exported" / "policy.pt"))(obs)

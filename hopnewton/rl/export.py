@@ -3,6 +3,9 @@
 The env maps a policy action a to ``throttle = clip((a + 1) / 2, 0, 1)`` (hopnewton/env/env.py,
 ``map_actions_kernel`` + ``sanitize_throttle_kernel``); :func:`actions_to_throttle` is the same
 mapping in torch, and :class:`ThrottlePolicy` wraps an rsl-rl actor with it for export.
+
+:func:`export_policy` writes a runner's actor (the end of every training); :func:`export_checkpoint` a saved
+checkpoint (``scripts/export_policy.py``), with every input checked before anything is written.
 """
 
 from __future__ import annotations
@@ -75,3 +78,26 @@ def export_policy(runner, out_dir: Path, task: str, env_cfg) -> dict[str, Path]:
         )
     (out_dir / "metadata.json").write_text(json.dumps(meta, indent=2))
     return {"jit": jit_path, "onnx": onnx_path}
+
+
+def default_out_dir(checkpoint: Path) -> Path:
+    """``exported_<stem>/`` beside the checkpoint."""
+    return checkpoint.parent / f"exported_{checkpoint.stem}"
+
+
+def export_checkpoint(
+    checkpoint: str | Path, out_dir: str | Path | None = None, overwrite: bool = False
+) -> dict[str, Path]:
+    """``policy.pt``, ``policy.onnx`` and ``metadata.json`` of a training run's checkpoint in ``out_dir`` (default:
+    :func:`default_out_dir`); returns the paths of the TorchScript ("jit") and ONNX ("onnx") files. Checked first,
+    each failure one line: ``out_dir`` can be created and is empty (or ``overwrite``; OutputError), the checkpoint
+    and its run's config.json fit (:func:`hopnewton.rl.checkpoints.load_run` and ``rebuild_runner``; TrainError)."""
+    from hopnewton.rl.checkpoints import load_run, rebuild_runner
+    from hopnewton.util.outputs import check_output_dir
+
+    checkpoint = Path(checkpoint)
+    out_dir = Path(out_dir) if out_dir is not None else default_out_dir(checkpoint)
+    check_output_dir(out_dir, overwrite, "OUT_DIR")
+    ckpt, config, env_cfg = load_run(checkpoint)
+    runner = rebuild_runner(checkpoint, ckpt, config, env_cfg)
+    return export_policy(runner, out_dir, config["task"], env_cfg)
