@@ -63,6 +63,26 @@ def test_existing_output_is_refused(tmp_path):
     assert (tmp_path / "keep.txt").read_text() == "mine"
 
 
+@pytest.mark.parametrize("size", ["FULL", "QUICK"])
+@pytest.mark.parametrize("task", tasks.TASKS)
+def test_the_printed_evaluate_command_runs_what_the_worker_runs(task, size, tmp_path):
+    """The worker evaluates EvalArgs (plan.eval_args); RESULTS.md prints them as a scripts/evaluate.py command
+    (plan.flags): that command's parse is the same EvalArgs, field for field and type for type."""
+    from dataclasses import fields
+
+    from hopnewton.apps.evaluate import parse_args as evaluate_args
+    from hopnewton.tools.reproduce import plan
+
+    runs = plan.evaluations(task, getattr(plan, size), tmp_path / "model_3.pt")
+    assert "headline" in runs
+    for name, spec in runs.items():
+        ran = plan.eval_args(spec, "cpu", tmp_path / name)
+        printed = evaluate_args([*plan.flags(spec), "--device", "cpu", "--out", str(tmp_path / name)])
+        assert printed == ran, name
+        types = [(type(getattr(printed, f.name)), type(getattr(ran, f.name))) for f in fields(ran)]
+        assert all(a is b for a, b in types), name
+
+
 def test_quick_defaults_to_cpu(tmp_path):
     assert parse_args(["--quick", "--out", str(tmp_path / "new")]).device == "cpu"
 

@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
-from hopnewton.eval.evaluate import evaluate, mode_summary_line, summary_line
+from hopnewton.eval.evaluate import evaluate, report_lines
 from hopnewton.eval.policies import BUILTIN_POLICIES
 from hopnewton.eval.settings import (
     DEFAULT_STEP_TIME,
@@ -110,13 +110,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[hopnewton] wrote {args.out / 'comparison.md'}")
         else:
             metrics = evaluate(args)
-            print(f"[hopnewton] {metrics['policy']['label']}: {summary_line(metrics)}")
-            mode_line = mode_summary_line(metrics, args.out)
-            if mode_line:
-                print(f"[hopnewton] {mode_line}")
-            print(f"[hopnewton] wrote {args.out / 'metrics.json'} and {len(metrics['figures'])} figures")
-            if "video" in metrics:
-                v = metrics["video"]
-                print(f"[hopnewton] wrote {v['path']}: env {v['env']}, {v['frames']} frames at {v['fps']:g} fps")
+            print("\n".join(report_lines(metrics, args.out)))
 
     return run_cli(body, (EvalError, AssetError, OutputError))

@@ -355,10 +355,7 @@ def write_outputs(args: EvalArgs, source: PolicySource, traj: Trajectory, plan: 
     return metrics
 
 
-# ---------------------------------------------------------------------------------------------- compare
-
-
-# -------------------------------------------------------------------------------------------------- main
+# ------------------------------------------------------------------------------------------- the summary
 
 
 def summary_line(metrics: dict) -> str:
@@ -399,3 +396,17 @@ def mode_summary_line(metrics: dict, out: Path) -> str | None:
             f"({sum(st['settled'])} of {len(st['settled'])} envs settled)"
         )
     return None
+
+
+def report_lines(metrics: dict, out: Path) -> list[str]:
+    """What ``scripts/evaluate.py`` prints after an evaluation into ``out`` (the reproduce worker too): the summary,
+    the grid's or the step's result, the files written and the video."""
+    lines = [f"[hopnewton] {metrics['policy']['label']}: {summary_line(metrics)}"]
+    mode_line = mode_summary_line(metrics, out)
+    if mode_line:
+        lines.append(f"[hopnewton] {mode_line}")
+    lines.append(f"[hopnewton] wrote {out / 'metrics.json'} and {len(metrics['figures'])} figures")
+    if "video" in metrics:
+        v = metrics["video"]
+        lines.append(f"[hopnewton] wrote {v['path']}: env {v['env']}, {v['frames']} frames at {v['fps']:g} fps")
+    return lines

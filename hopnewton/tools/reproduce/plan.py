@@ -1,14 +1,15 @@
 """What ``scripts/reproduce.py`` runs: the headline command of each task, the sizes of each stage (the recipe's or
-``--quick``'s) and each task's evaluations as ``scripts/evaluate.py`` arguments (the headline, the hover baseline,
-the command grid, the command step, the speed sweep and the robustness set). The run (:mod:`.run`), the report
-(:mod:`.report`) and its tables (:mod:`.tables`) all read it from here."""
+``--quick``'s) and each task's evaluations (the headline, the hover baseline, the command grid, the command step, the
+speed sweep and the robustness set), each as the fields of an :class:`~hopnewton.eval.settings.EvalArgs` that the run
+evaluates (:func:`eval_args`) and the report prints as a ``scripts/evaluate.py`` command (:func:`flags`). The run
+(:mod:`.run`), the report (:mod:`.report`) and its tables (:mod:`.tables`) all read it from here."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
-from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z
+from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, EvalArgs
 
 HEADLINE = {"hop_in_place": (0.0, 0.4)}
 """(v_x,cmd, z_tgt) of each task's headline evaluation; every other task: the paper's 1.5 m/s and 0.4 m."""
@@ -18,9 +19,9 @@ PAPER_HEADLINE = (DEFAULT_VX, DEFAULT_Z)
 
 
 ROBUSTNESS = {
-    "mass_0.9": ["--mass-scale", "0.9"],
-    "mass_1.1": ["--mass-scale", "1.1"],
-    "restitution_0.3": ["--restitution", "0.3"],
+    "mass_0.9": {"mass_scale": 0.9},
+    "mass_1.1": {"mass_scale": 1.1},
+    "restitution_0.3": {"restitution": 0.3},
 }
 """Perturbations of the headline evaluation; the headline itself is the nominal e = 0 (a plastic foot)."""
 
@@ -57,35 +58,66 @@ def headline(task: str) -> tuple[float, float]:
     return HEADLINE.get(task, PAPER_HEADLINE)
 
 
-def evaluations(task: str, size: Size, checkpoint: Path) -> dict[str, list[str]]:
-    """{name: evaluate.py arguments} of one trained task (without --out and --device)."""
+def evaluations(task: str, size: Size, checkpoint: Path) -> dict[str, dict]:
+    """{name: EvalArgs fields} of one trained task (without ``out`` and ``device``), in the order :func:`flags`
+    prints them."""
     vx, z = headline(task)
-    common = ["--no-progress", "--num-envs", str(size.eval_envs), "--duration", f"{size.duration_s:g}"]
-    runs = {"headline": [*common, "--vx", f"{vx:g}", "--z", f"{z:g}"]}
+    common = {"progress": False, "num_envs": size.eval_envs, "duration_s": size.duration_s}
+    runs = {"headline": {**common, "vx": vx, "z": z}}
     if task == "hop_forward":
-        runs["hover"] = ["--policy", "hover", *runs["headline"]]
-        grid = ["--no-progress", "--grid", "--trials", str(size.trials), "--duration", f"{size.duration_s:g}"]
+        runs["hover"] = {"policy": "hover", **runs["headline"]}
+        runs["grid"] = {"progress": False, "grid": True, "trials": size.trials, "duration_s": size.duration_s}
         v0, v1, t_step, duration = size.step
-        runs["grid"] = grid
-        runs["step"] = [
-            *common[:3],
-            "--duration",
-            f"{duration:g}",
-            "--step",
-            f"{v0:g}",
-            f"{v1:g}",
-            "--step-time",
-            f"{t_step:g}",
-            "--z",
-            f"{z:g}",
-        ]
-        runs["sweep"] = ["--no-progress", "--sweep", "--trials", str(size.trials), "--z", f"{z:g}"]
-        runs["sweep"] += ["--duration", f"{size.duration_s:g}"]
+        runs["step"] = {
+            "progress": False,
+            "num_envs": size.eval_envs,
+            "duration_s": duration,
+            "step": (v0, v1),
+            "step_time_s": t_step,
+            "z": z,
+        }
+        runs["sweep"] = {"progress": False, "sweep": True, "trials": size.trials, "z": z, "duration_s": size.duration_s}
         for name, extra in ROBUSTNESS.items():
-            runs[name] = [*runs["headline"], *extra, "--no-figures"]
+            runs[name] = {**runs["headline"], **extra, "figures": False}
     elif task == "hop_in_place":
-        grid = ["--no-progress", "--grid", "--grid-speeds", "0", "--trials", str(size.trials)]
-        runs["grid"] = [*grid, "--duration", f"{size.duration_s:g}"]
+        grid = {"progress": False, "grid": True, "grid_speeds": (0.0,), "trials": size.trials}
+        runs["grid"] = {**grid, "duration_s": size.duration_s}
     return {
-        name: args if "--policy" in args else ["--checkpoint", str(checkpoint), *args] for name, args in runs.items()
+        name: fields if "policy" in fields else {"checkpoint": str(checkpoint), **fields}
+        for name, fields in runs.items()
     }
+
+
+_FLAG_NAMES = {"duration_s": "duration", "step_time_s": "step-time"}
+"""The evaluate.py flags not named after their EvalArgs field (``num_envs``: ``--num-envs``)."""
+
+
+def _text(value) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def flags(fields: dict) -> list[str]:
+    """EvalArgs ``fields`` as ``scripts/evaluate.py`` arguments, in their order: ``--grid`` for True, ``--no-figures``
+    for False, numbers as ``%g``, a tuple as one flag and its values."""
+    out = []
+    for key, value in fields.items():
+        name = _FLAG_NAMES.get(key, key.replace("_", "-"))
+        if isinstance(value, bool):
+            out.append(f"--{name}" if value else f"--no-{name}")
+        elif isinstance(value, tuple):
+            out += [f"--{name}", *(_text(v) for v in value)]
+        else:
+            out += [f"--{name}", _text(value)]
+    return out
+
+
+def _as_printed(value):
+    """A float at the precision :func:`flags` prints it (``%g``), so that the printed command runs what ran."""
+    if isinstance(value, tuple):
+        return tuple(_as_printed(v) for v in value)
+    return float(_text(value)) if isinstance(value, float) else value
+
+
+def eval_args(fields: dict, device: str, out: Path) -> EvalArgs:
+    """The evaluation of ``fields`` (an entry of :func:`evaluations`) on ``device``, written into ``out``."""
+    return EvalArgs(**{k: _as_printed(v) for k, v in fields.items()}, device=device, out=out)

@@ -27,8 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.eval.settings import EvalArgs
 from hopnewton.rl.checkpoints import final_checkpoint
-from hopnewton.tools.reproduce.plan import FULL, QUICK, Size, evaluations
+from hopnewton.tools.reproduce.plan import FULL, QUICK, Size, eval_args, evaluations
 from hopnewton.util.cli import ArgumentParser
 
 
@@ -42,7 +43,6 @@ class ReproduceError(RuntimeError):
 def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None) -> None:
     """Train ``task`` with its defaults, then run its evaluations; state in ``out/tasks/<task>/status.json``.
     What an earlier worker finished there (the training, evaluations that succeeded) is kept, not redone."""
-    from hopnewton.apps.evaluate import main
     from hopnewton.tools.reproduce.tables import read_json
 
     task_dir = out / "tasks" / task
@@ -68,14 +68,14 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
                 f"with --continue --out {out}"
             )
     checkpoint = final_checkpoint(run_dir)
-    for name, args in evaluations(task, size, checkpoint).items():
+    for name, fields in evaluations(task, size, checkpoint).items():
         if status["evaluations"].get(name, {}).get("rc") == 0:
             continue
         eval_out = task_dir / "eval" / name
         if eval_out.exists():
             shutil.rmtree(eval_out)  # a half-written evaluation of an earlier worker
         t0 = time.time()
-        rc = main([*args, "--device", device, "--out", str(eval_out)])
+        rc = _evaluate(eval_args(fields, device, eval_out))
         status["evaluations"][name] = {
             "rc": rc,
             "out": str(eval_out.relative_to(out)),
@@ -87,6 +87,24 @@ def worker(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
     failed = [name for name, e in status["evaluations"].items() if e["rc"] != 0]
     if failed:
         raise ReproduceError(f"{task}: evaluation(s) {', '.join(failed)} failed (see {task_dir / 'log.txt'})")
+
+
+def _evaluate(args: EvalArgs) -> int:
+    """One evaluation as ``scripts/evaluate.py`` runs it (the same checks, outputs and printed lines); its exit
+    status: 0, or 2 after a one-line error."""
+    from hopnewton import quiet_warp
+    from hopnewton.eval.evaluate import evaluate, report_lines
+    from hopnewton.eval.settings import EvalError
+    from hopnewton.physics.asset import AssetError
+    from hopnewton.util.cli import run_cli
+    from hopnewton.util.outputs import OutputError, check_output_dir
+
+    def body():
+        check_output_dir(args.out, args.overwrite)
+        quiet_warp()
+        print("\n".join(report_lines(evaluate(args), args.out)))
+
+    return run_cli(body, (EvalError, AssetError, OutputError))
 
 
 def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_s: float | None, status: dict) -> Path:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hopnewton.eval.grid import APEX_TOL, VX_TOL
 from hopnewton.eval.settings import MIN_HOP_HZ
-from hopnewton.tools.reproduce.plan import FULL, PAPER_HEADLINE, ROBUSTNESS, evaluations
+from hopnewton.tools.reproduce.plan import FULL, PAPER_HEADLINE, ROBUSTNESS, evaluations, flags
 
 PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
 
@@ -106,8 +106,8 @@ def stopped_early(run: Run) -> bool:
 
 def _eval_cmd(run: Run, name: str) -> str:
     """The evaluate.py command of evaluation ``name``, on the committed checkpoint and the device it ran on."""
-    args = evaluations(run.task, FULL, Path(run.model_path()))[name]
-    args = [a for a in args if a != "--no-progress"]
+    fields = evaluations(run.task, FULL, Path(run.model_path()))[name]
+    args = flags({k: v for k, v in fields.items() if k != "progress"})
     device = (read_json(run.dir.parent.parent / "reproduce.json") or {}).get("device", "cpu")
     return "python scripts/evaluate.py " + " ".join([*args, "--device", device])
 
@@ -184,7 +184,7 @@ def robustness_table(run: Run) -> list[str]:
     ]
     for name in ("headline", *ROBUSTNESS):
         m = run.eval(name)
-        extra = " ".join(ROBUSTNESS.get(name, [])) or "none"
+        extra = " ".join(flags(ROBUSTNESS.get(name, {}))) or "none"
         lines.append(
             f"| {extra} | `{_eval_cmd(run, name).replace('python scripts/evaluate.py ', '')}` | "
             f"{_ci(m, 'mean_power_w')} | {_ci(m, 'vx_mean')} | {_ci(m, 'apex_height_error', 3)} | "
