@@ -1,8 +1,8 @@
-"""rsl-rl checkpoints, in one place: reading one (:func:`check_checkpoint`), the latest of a run directory
-(:func:`latest`, :func:`final_checkpoint`), loading one into a runner (:func:`load_checkpoint`), the runner
-rebuilt around an env (:func:`build_runner`), and a checkpoint with its run's config.json (:func:`load_run`) rebuilt
-as a one-env CPU runner holding its actor (:func:`rebuild_runner`, what the policy export starts from). ``TrainError``
-is here, below everything of training that raises it."""
+"""rsl-rl checkpoints, in one place: reading one (:func:`check_checkpoint`), the latest of a run directory by
+:func:`iteration` (:func:`latest`, :func:`final_checkpoint`), loading one into a runner (:func:`load_checkpoint`),
+the runner rebuilt around an env (:func:`build_runner`), and a checkpoint with its run's config.json
+(:func:`load_run`) rebuilt as a one-env CPU runner holding its actor (:func:`rebuild_runner`, what the policy export
+starts from). ``TrainError`` is here, below everything of training that raises it."""
 
 from __future__ import annotations
 
@@ -35,14 +35,14 @@ def check_checkpoint(path: str) -> dict:
     return ckpt
 
 
-def _iteration(path: Path) -> int:
+def iteration(path: Path) -> int:
     """The iteration of ``model_<it>.pt`` (its digits; 0 without any)."""
     return int(re.sub(r"\D", "", path.stem) or 0)
 
 
 def latest(run_dir: Path) -> Path | None:
     """The ``model_<it>.pt`` of ``run_dir`` with the highest iteration, or None without any."""
-    ckpts = sorted(Path(run_dir).glob("model_*.pt"), key=_iteration)
+    ckpts = sorted(Path(run_dir).glob("model_*.pt"), key=iteration)
     return ckpts[-1] if ckpts else None
 
 

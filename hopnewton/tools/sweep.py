@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.rl.checkpoints import iteration, latest
 from hopnewton.tools.reproduce.plan import PAPER_HEADLINE
 from hopnewton.tools.sweep_tables import rank, ranking_table, seeds_table, summarize_seeds
 
@@ -183,16 +184,10 @@ def _inside(path: Path, root: Path) -> Path | None:
         return None
 
 
-def _iteration(ckpt: Path) -> int:
-    return int(ckpt.stem.split("_")[1])  # model_<it>.pt, as checkpoints.final_checkpoint reads it
-
-
 def last_checkpoint(cand_dir: Path, task: str) -> Path | None:
     """The candidate's latest checkpoint over its run folders (a resumed training writes a new folder per call)."""
-    from hopnewton.rl.checkpoints import final_checkpoint
-
-    runs = [d for d in cand_dir.glob(f"{task}/*/") if any(d.glob("model_*.pt"))]
-    return max((final_checkpoint(d) for d in runs), key=_iteration, default=None)
+    ckpts = [c for c in map(latest, cand_dir.glob(f"{task}/*/")) if c is not None]
+    return max(ckpts, key=iteration, default=None)
 
 
 def training_complete(ckpt: Path | None, target: int | None = None) -> bool:
@@ -207,7 +202,7 @@ def training_complete(ckpt: Path | None, target: int | None = None) -> bool:
     rec = json.loads(record.read_text())
     goal = target or json.loads(config.read_text()).get("max_iterations")
     done = rec.get("start_iteration", 0) + rec.get("iterations", 0)
-    return goal is not None and done >= goal and _iteration(ckpt) + 1 >= goal
+    return goal is not None and done >= goal and iteration(ckpt) + 1 >= goal
 
 
 def train_command(sweep: Sweep, cand: Candidate, args, ckpt: Path | None) -> list[str]:
@@ -297,7 +292,7 @@ def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
         "candidate": cand.group,
         "seed": cand.seed,
         "checkpoint": str(_inside(ckpt, REPO_ROOT) or ckpt),
-        "iterations": _iteration(ckpt) + 1,
+        "iterations": iteration(ckpt) + 1,
         "env_steps": record.get("env_steps"),
         "train_wall_s": sum(p.get("wall_clock_s", 0.0) for p in record.get("parts", [record])),
         "device": record.get("device_name", record.get("device")),

@@ -14,6 +14,7 @@ import shutil
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.rl.checkpoints import latest
 from hopnewton.tools.reproduce.tables import (
     Run,
     _ci,
@@ -68,7 +69,7 @@ def check_complete(out: Path, tasks: tuple[str, ...]) -> None:
         run = Run(out, task)
         failed = [n for n, e in run.status.get("evaluations", {}).items() if e.get("rc") != 0]
         staged = out / "models" / task
-        if run.status.get("stage") != "done" or failed or not list(staged.glob("model_*.pt")):
+        if run.status.get("stage") != "done" or failed or latest(staged) is None:
             raise ReportError(f"{task} is not finished in {out} (stage {run.status.get('stage')}, failed {failed})")
         if run.record and stopped_early(run):
             raise ReportError(f"{task} was stopped by its time limit: it is not the task's budget")

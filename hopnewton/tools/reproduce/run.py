@@ -28,7 +28,7 @@ from pathlib import Path
 
 from hopnewton import REPO_ROOT
 from hopnewton.eval.settings import EvalArgs
-from hopnewton.rl.checkpoints import final_checkpoint
+from hopnewton.rl.checkpoints import final_checkpoint, latest
 from hopnewton.tools.reproduce.plan import FULL, QUICK, Size, eval_args, evaluations
 from hopnewton.util.cli import ArgumentParser
 
@@ -236,7 +236,7 @@ def archive(out: Path) -> Path:
     """``out/reproduce.tar.gz``: everything in ``out`` but the trajectories, TensorBoard events and intermediate
     checkpoints."""
     path = out / "reproduce.tar.gz"
-    finals = {final_checkpoint(d) for d in (out / "logs").glob("*/*") if any(d.glob("model_*.pt"))}
+    finals = {c for c in map(latest, (out / "logs").glob("*/*")) if c is not None}
 
     def keep(info: tarfile.TarInfo) -> tarfile.TarInfo | None:
         p = Path(info.name)
