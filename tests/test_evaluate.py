@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from hopnewton.apps.evaluate import main
+from hopnewton.env.metric_names import SCALAR_METRICS
 from hopnewton.eval import grid as eg
 from hopnewton.eval.figures import FIGURES, PHASE_POINTS, efficiency_map, hop_cycles
-from hopnewton.eval.metrics import EVENT_LISTS, SCALAR_METRICS, env_metrics, find_apexes, summarize, t975
+from hopnewton.eval.metrics import EVENT_LISTS, env_metrics, find_apexes, summarize, t975
 from hopnewton.eval.policies import PolicySource, make_policy, resolve_policy
 from hopnewton.eval.rollout import Trajectory, build_env_config, dampratio_to_restitution, restitution_to_dampratio
 from hopnewton.eval.settings import EvalArgs, EvalError, check_args

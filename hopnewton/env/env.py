@@ -26,8 +26,6 @@ from hopnewton.env.config import EnvConfig
 from hopnewton.env.curriculum import CurriculumTracker
 from hopnewton.env.kernels import (
     CRITIC_EXTRA_DIM,
-    METRIC_NAMES,
-    NUM_METRICS,
     TERMINATION_CAUSES,
     critic_extra_kernel,
     episode_accumulate_kernel,
@@ -38,6 +36,7 @@ from hopnewton.env.kernels import (
     step_means_kernel,
     termination_kernel,
 )
+from hopnewton.env.metric_names import METRIC_NAMES, NUM_METRICS, log_key
 from hopnewton.env.observations import OBS_DIM, observation_kernel
 from hopnewton.env.randomize import (
     PhysicalParameters,
@@ -366,7 +365,7 @@ class HopEnv:
         metrics = self._last_metrics_t[done]
         # the unweighted episode sum of each term (not Isaac Lab's Episode_Reward, a weighted rate per second)
         log = {f"Episode_Term/{name}": terms[:, k] for k, name in enumerate(TERM_NAMES)}
-        log.update({f"Metrics/{name}": metrics[:, k] for k, name in enumerate(METRIC_NAMES)})
+        log.update({log_key(name): metrics[:, k] for k, name in enumerate(METRIC_NAMES)})
         cause = self._cause_t[done]
         for k, name in enumerate(TERMINATION_CAUSES[1:], start=1):
             log[f"Termination/{name}"] = (cause == k).float()

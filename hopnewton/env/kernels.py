@@ -1,22 +1,15 @@
-"""The env's device-side pieces: the episode metric and termination-cause names, and the Warp kernels of one step
-(action mapping, terminations, rewards' non-finite guard, episode statistics, the reset counter, the critic's extra
-observations). The random draws (resets, command resampling, motor gains) are in :mod:`hopnewton.env.randomize`.
-:class:`hopnewton.env.env.HopEnv` launches them."""
+"""The env's device-side pieces: the termination-cause names and the Warp kernels of one step (action mapping,
+terminations, rewards' non-finite guard, episode statistics, the reset counter, the critic's extra observations).
+The random draws (resets, command resampling, motor gains) are in :mod:`hopnewton.env.randomize`, the episode
+metrics' names in :mod:`hopnewton.env.metric_names`. :class:`hopnewton.env.env.HopEnv` launches them."""
 
 from __future__ import annotations
 
 import warp as wp
 
+from hopnewton.env.metric_names import NUM_METRICS  # episode_accumulate_kernel's columns: EPISODE_METRICS' order
 from hopnewton.env.rewards import NUM_TERMS
 
-METRIC_NAMES: tuple[str, ...] = (
-    "power_w",  # mean electrical power of the four motors over the episode [W]
-    "vx_error",  # mean |v_x - v_x_cmd| [m/s]
-    "apex_error",  # mean |z_apex - z_tgt| over the episode's apexes [m] (evaluation's apex: metrics.find_apexes)
-    "contact_fraction",  # fraction of control steps with the foot on the ground
-    "fell",  # 1 if the episode ended in a failure termination
-)
-NUM_METRICS = len(METRIC_NAMES)
 TERMINATION_CAUSES: tuple[str, ...] = ("none", "tilt", "low", "high", "lateral", "nonfinite")
 # Indices into TERMINATION_CAUSES, as the termination kernel writes them (0: no failure).
 CAUSE_TILT = wp.constant(TERMINATION_CAUSES.index("tilt"))

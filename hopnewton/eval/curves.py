@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from hopnewton.env.metric_names import log_key
+
 PANELS = (
     ("Train/mean_reward", "mean episode reward"),
-    ("Metrics/power_w", "episode mean electrical power [W]"),
-    ("Metrics/contact_fraction", "contact fraction"),
-    ("Metrics/fell", "fraction of episodes ending in a fall"),
+    (log_key("power_w"), "episode mean electrical power [W]"),
+    (log_key("contact_fraction"), "contact fraction"),
+    (log_key("fell"), "fraction of episodes ending in a fall"),
 )
 
 

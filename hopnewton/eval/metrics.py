@@ -1,5 +1,6 @@
 """The metrics of a recorded :class:`~hopnewton.eval.rollout.Trajectory`: per env (:func:`env_metrics`) and as mean
-with a 95 % confidence interval over envs (:func:`summarize`, :func:`compute_metrics`)."""
+with a 95 % confidence interval over envs (:func:`summarize`, :func:`compute_metrics`). Their names
+(``SCALAR_METRICS``) are in :mod:`hopnewton.env.metric_names`, beside training's episode metrics."""
 
 from __future__ import annotations
 
@@ -9,33 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from hopnewton import FLOOR_TABLE, G
+from hopnewton.env.metric_names import SCALAR_METRICS
 from hopnewton.eval.rollout import Trajectory
 from hopnewton.physics.rotations import euler_zyx
-
-SCALAR_METRICS: tuple[str, ...] = (
-    "mean_power_w",
-    "mean_power_flight_w",
-    "mean_power_stance_w",
-    "stance_fraction",
-    "vx_mean",
-    "vx_rms_error",
-    "z_mean",
-    "z_rms_error",
-    "apex_height_mean",
-    "apex_height_error",
-    "apex_height_offset",
-    "hop_count",
-    "hop_frequency_hz",
-    "falls",
-    "energy_j",
-    "energy_steady_j",
-    "distance_m",
-    "cost_of_transport",
-    "lateral_drift_m",
-    "drift_per_5m",
-    "heading_change_rad",
-)
-
 
 EVENT_LISTS: tuple[str, ...] = ("touchdown_times", "liftoff_times", "apex_times", "apex_heights", "fall_times")
 

@@ -11,6 +11,8 @@ from pathlib import Path
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
+from hopnewton.env.metric_names import METRIC_NAMES, log_key
+
 
 class TimeUp(Exception):
     """Raised after the iteration that crossed the time limit; the run then saves and exports as usual."""
@@ -45,44 +47,36 @@ class ProgressLogger(Logger):
     def log(self, it, start_it, total_it, collect_time, learn_time, *args, **kw):
         import statistics
 
-        power, vx_err, apex, contact, fell, vx_max = (
-            self._extra(k)
-            for k in (
-                "Metrics/power_w",
-                "Metrics/vx_error",
-                "Metrics/apex_error",
-                "Metrics/contact_fraction",
-                "Metrics/fell",
-                "Curriculum/vx_cmd_max",
-            )
-        )
+        metrics = {name: self._extra(log_key(name)) for name in METRIC_NAMES}
+        vx_max = self._extra("Curriculum/vx_cmd_max")
         rew = self.rewbuffer
         mean_reward = statistics.mean(rew) if len(rew) else None
         with contextlib.redirect_stdout(io.StringIO()):
             super().log(it, start_it, total_it, collect_time, learn_time, *args, **kw)
-        self.progress(it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell, vx_max)
+        self.progress(it, collect_time, learn_time, mean_reward, metrics, vx_max)
 
-    def progress(self, it, collect_time, learn_time, mean_reward, power, vx_err, apex, contact, fell, vx_max=None):
-        """One history row and one printed line; raises TimeUp after the iteration that crosses the limit."""
+    def progress(self, it, collect_time, learn_time, mean_reward, metrics: dict, vx_max=None):
+        """One history row and one printed line; raises TimeUp after the iteration that crosses the limit.
+        ``metrics``: the iteration's mean of each episode metric (``METRIC_NAMES``; None where no episode ended)."""
         self.done += 1
         elapsed = time.time() - self.t0
         eta = elapsed / self.done * (self.total - self.done)
         row = {"iteration": it + 1, "wall_s": round(self.offset_s + elapsed, 3)}
         row["env_steps"] = self.offset_steps + self.done * self.samples
-        row.update(mean_reward=mean_reward, power_w=power, vx_error=vx_err, apex_error=apex)
-        row.update(contact_fraction=contact, fell=fell, vx_cmd_max=vx_max)
+        row.update(mean_reward=mean_reward, **{name: metrics[name] for name in METRIC_NAMES}, vx_cmd_max=vx_max)
         self.history.append(row)
 
         def fmt(v, f):
             return "-" if v is None else format(v, f)
 
         if not self.disable_logs:  # rank 0 only under torchrun
+            m = metrics
             print(
                 f"it {it + 1:>5}/{self.start + self.total} | {self.samples / (collect_time + learn_time):>8.0f} "
                 f"steps/s (learn {100 * learn_time / (collect_time + learn_time):.0f}%) | reward "
-                f"{fmt(mean_reward, '8.2f')} | power {fmt(power, '.2f')} W | vx err {fmt(vx_err, '.2f')} m/s | "
-                f"apex err {fmt(apex, '.3f')} m | contact {fmt(contact, '.2f')} | v_x,cmd <= {fmt(vx_max, '.2f')} | "
-                f"ETA {eta / 60:.1f} min",
+                f"{fmt(mean_reward, '8.2f')} | power {fmt(m['power_w'], '.2f')} W | vx err "
+                f"{fmt(m['vx_error'], '.2f')} m/s | apex err {fmt(m['apex_error'], '.3f')} m | contact "
+                f"{fmt(m['contact_fraction'], '.2f')} | v_x,cmd <= {fmt(vx_max, '.2f')} | ETA {eta / 60:.1f} min",
                 flush=True,
             )
         if self.time_limit_s is not None and self._time_up(elapsed > self.time_limit_s and self.done < self.total):
