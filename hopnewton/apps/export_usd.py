@@ -8,71 +8,57 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+from tyro.conf import arg
 
-from hopnewton.eval.policies import BUILTIN_POLICIES
 from hopnewton.eval.rollout import Trajectory
-from hopnewton.eval.settings import EvalArgs, EvalError
-from hopnewton.eval.usd.writer import STILL_SUFFIXES, WRITERS, SampledFrames, render_still, sample_frames, write_stage
+from hopnewton.eval.settings import POLICY_SOURCE, BuiltinPolicy, Duration, EvalError, RolloutArgs
+from hopnewton.eval.usd.writer import STILL_SUFFIXES, SampledFrames, Writer, render_still, sample_frames, write_stage
 from hopnewton.physics.sim import SimConfig
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import parse
 
 
-@dataclass
-class ExportArgs:
-    """What one ``scripts/export_usd.py`` call does."""
+@dataclass(kw_only=True)
+class ExportArgs(RolloutArgs):
+    """Roll out a policy and write a time-sampled USD stage (+ a PNG still): what one ``scripts/export_usd.py`` call
+    does."""
 
-    checkpoint: str | None
-    policy: str | None
+    checkpoint: Annotated[str | None, POLICY_SOURCE, arg(metavar="PATH")] = None
+    """model_*.pt, exported policy.pt, or a run directory."""
+    policy: Annotated[BuiltinPolicy | None, POLICY_SOURCE] = None
+    """Built-in baseline instead of a checkpoint: zero (passive) or hover."""
     out: Path
-    task: str | None = None
+    """Output stage: .usda (text), .usdc or .usd (binary)."""
     num_envs: int = 2
-    duration_s: float = 5.0
+    duration_s: Duration = 5.0
+    """Rollout length [s]."""
     fps: float = 60.0
-    vx: float | None = None
-    z: float | None = None
-    seed: int = 0
-    device: str = "cpu"
-    spacing_m: float = 0.5
+    """Frames per second of the stage (its timeCodesPerSecond), at most the control rate."""
+    spacing_m: Annotated[float, arg(name="spacing", metavar="M")] = 0.5
     """Sideways (y) distance between envs [m]."""
     still: Path | None = None
     """PNG still (default: next to the USD file, <stem>_still.png); 'none' to skip."""
     allow_out_of_range: bool = False
+    """Run commands outside the policy's training range (with a warning) instead of refusing."""
     progress: bool = True
+    """A progress bar on stderr; --no-progress shows none."""
     overwrite: bool = False
     """Replace an existing ``out`` / ``still``; without it an existing file is refused."""
-    writer: str = "hopnewton"
-    """``hopnewton`` (authored prims, this module) or ``newton`` (Newton's ViewerUSD, ``export_usd_newton``)."""
+    writer: Writer = "hopnewton"
+    """Who writes the hopper: hopnewton (the asset's prims, :mod:`hopnewton.eval.usd.writer`) or newton (Newton's
+    ViewerUSD, :mod:`hopnewton.eval.usd.newton_writer`)."""
 
 
 def parse_args(argv: list[str] | None = None) -> ExportArgs:
-    p = ArgumentParser(description="Roll out a policy and write a time-sampled USD stage (+ a PNG still).")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--checkpoint", help="model_*.pt, exported policy.pt, or a run directory")
-    src.add_argument("--policy", choices=BUILTIN_POLICIES, help="built-in baseline: zero (passive) or hover")
-    p.add_argument("--out", type=Path, required=True, help="output .usda (text), .usdc or .usd (binary)")
-    p.add_argument("--task", help="task for the env config (default: the checkpoint's, else hop_forward)")
-    p.add_argument("--num-envs", type=int, default=2)
-    p.add_argument("--duration", dest="duration_s", metavar="S", type=float, default=5.0, help="seconds (default 5)")
-    p.add_argument("--fps", type=float, default=60.0, help="frames per second = timeCodesPerSecond (default 60)")
-    p.add_argument("--vx", type=float, help="commanded forward speed [m/s] (default 1.5)")
-    p.add_argument("--z", type=float, help="target apex height [m] (default 0.4)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
-    p.add_argument(
-        "--spacing", dest="spacing_m", metavar="M", type=float, default=0.5, help="envs' y distance [m] (default 0.5)"
-    )
-    p.add_argument("--still", help="PNG still path (default <out stem>_still.png; 'none' to skip)")
-    p.add_argument("--allow-out-of-range", action="store_true", help="warn instead of refusing such commands")
-    p.add_argument("--no-progress", dest="progress", action="store_false")
-    p.add_argument("--overwrite", action="store_true", help="replace --out and --still if they exist")
-    writer_help = "who writes the hopper: hopnewton (the asset's prims, default) or newton (Newton's ViewerUSD)"
-    p.add_argument("--writer", choices=WRITERS, default="hopnewton", help=writer_help)
-    a = vars(p.parse_args(argv))  # dests are ExportArgs' fields
-    still = a.pop("still")
-    still = None if still == "none" else Path(still) if still else a["out"].with_name(a["out"].stem + "_still.png")
-    return ExportArgs(**a, still=still)
+    """The command line as ``ExportArgs``; ``--still`` not given: ``<out stem>_still.png``, ``none``: no still."""
+    args = parse(ExportArgs, argv)
+    if args.still is None:
+        args.still = args.out.with_name(args.out.stem + "_still.png")
+    elif str(args.still) == "none":
+        args.still = None
+    return args
 
 
 def check_outputs(args: ExportArgs) -> None:
@@ -109,16 +95,9 @@ def export(args: ExportArgs) -> tuple[SampledFrames, Trajectory]:
         raise EvalError(f"--fps must be at most the control rate, {max_fps:g} Hz, got {args.fps:g}")
     if not (args.spacing_m >= 0 and math.isfinite(args.spacing_m)):
         raise EvalError(f"--spacing must be a finite number >= 0, got {args.spacing_m}")
-    eargs = EvalArgs(
+    eargs = args.eval_args(
         checkpoint=args.checkpoint,
         policy=args.policy,
-        task=args.task,
-        vx=args.vx,
-        z=args.z,
-        num_envs=args.num_envs,
-        duration_s=args.duration_s,
-        seed=args.seed,
-        device=args.device,
         allow_out_of_range=args.allow_out_of_range,
         out=args.out.parent,
         figures=False,

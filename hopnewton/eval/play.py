@@ -20,55 +20,49 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+from tyro.conf import arg
 
 from hopnewton import REPO_ROOT
-from hopnewton.eval.settings import EvalArgs, EvalError
+from hopnewton.eval.settings import EvalArgs, EvalError, RolloutArgs
 
-VIEWERS = ("gl", "rerun", "null")
+Viewer = Literal["gl", "rerun", "null"]
 KEYS = "up/down: v_x,cmd +-0.1 m/s | right/left: z_tgt +-0.05 m | r: reset | f: camera follow | space: pause"
 VX_STEP, Z_STEP = 0.1, 0.05
 LIVE_EPISODE_S = 3600.0  # a live run has no timeouts within an hour (r resets)
 LIVE_SIZE, RECORD_SIZE = (1280, 720), (640, 360)  # window and video pixels unless --width / --height
 
 
-@dataclass
-class PlayArgs:
+@dataclass(kw_only=True)
+class PlayArgs(RolloutArgs):
     """What one ``scripts/play.py`` call does."""
 
-    checkpoint: str
-    task: str | None = None
+    checkpoint: Annotated[str, arg(metavar="PATH")]
+    """model_*.pt, exported policy.pt / .onnx, or a run directory."""
     num_envs: int = 1
-    device: str = "cpu"
-    viewer: str = "gl"
-    vx: float | None = None
-    z: float | None = None
-    duration_s: float | None = None
-    """Live: stop after this long (None: until the window is closed; --viewer null needs it). Recorded: the clip
+    """Hoppers side by side."""
+    viewer: Viewer = "gl"
+    """Live viewer: gl (a window), rerun (a Rerun web viewer) or null (no drawing, for a quick check)."""
+    duration_s: Annotated[float | None, arg(name="duration", metavar="S")] = None
+    """Live: stop after this long [s] (None: until the window is closed; --viewer null needs it). Recorded: the clip
     length (default 10 s)."""
-    seed: int = 0
     record: Path | None = None
+    """Render offscreen into this .mp4 or .gif instead of a live viewer."""
     fps: float = 30.0
+    """Video frame rate (30: real time)."""
     width: int | None = None
+    """Pixels (default 1280 live, 640 recorded)."""
     height: int | None = None
+    """Pixels (default 720 live, 360 recorded)."""
     overwrite: bool = False
+    """Replace an existing --record file."""
 
 
-def _eval_args(args: PlayArgs, out: Path, **extra) -> EvalArgs:
-    return EvalArgs(
-        checkpoint=args.checkpoint,
-        task=args.task,
-        vx=args.vx,
-        z=args.z,
-        num_envs=args.num_envs,
-        seed=args.seed,
-        device=args.device,
-        out=out,
-        figures=False,
-        progress=False,
-        **extra,
-    )
+def _eval_args(args: PlayArgs, out: Path, **settings) -> EvalArgs:
+    """The evaluation behind a live or recorded play: no figures, no progress bar, output in ``out``."""
+    return args.eval_args(checkpoint=args.checkpoint, out=out, figures=False, progress=False, **settings)
 
 
 def record(args: PlayArgs) -> tuple[dict, Path]:

@@ -11,14 +11,15 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 
-from hopnewton.eval.settings import EvalError
+from hopnewton.eval.settings import BuiltinPolicy, EvalError
 from hopnewton.rl.checkpoints import build_runner, latest
 from hopnewton.util.cli import first_line
 
-BUILTIN_POLICIES = ("zero", "hover")
+BUILTIN_POLICIES = get_args(BuiltinPolicy)
 
 
 @dataclass

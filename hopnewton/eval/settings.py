@@ -1,14 +1,19 @@
-"""The settings of an evaluation: ``EvalArgs`` (one field per ``scripts/evaluate.py`` flag, and every default; the
-parser is :func:`hopnewton.apps.evaluate.parse_args`), the checks that need no policy, ``EvalError``, the record sizes,
+"""The settings of an evaluation: ``EvalArgs`` (one field per ``scripts/evaluate.py`` flag, with its help and its
+default; the parser is :func:`hopnewton.apps.evaluate.parse_args`) and ``RolloutArgs``, the part play.py and
+export_usd.py share; the checks that need no policy, ``EvalError``, the record sizes,
 the grid constants and ``MIN_HOP_HZ``."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Annotated, Literal
+
+from tyro.conf import Suppress, arg, create_mutex_group
 
 from hopnewton import REPO_ROOT
+from hopnewton.util.cli import nargs
 
 GRID_SPEEDS = (0.0, 0.5, 1.0, 1.5, 2.0)  # v_x,cmd [m/s] of the command grid (--grid)
 GRID_HEIGHTS = (0.35, 0.5, 0.65)  # z_tgt [m]
@@ -40,14 +45,22 @@ SWEEP_SPEEDS = (0.5, 1.0, 1.5, 2.0)
 DEFAULT_STEP_TIME = 3.0  # [s] of --step
 
 
-@dataclass
-class EvalArgs:
-    """What one ``scripts/evaluate.py`` call does (the CLI flags, one field each)."""
+BuiltinPolicy = Literal["zero", "hover"]
+"""The built-in baselines (``hopnewton.eval.policies``): zero (passive) or hover."""
 
-    checkpoint: str | None = None
-    """model_*.pt, exported policy.pt, or a run directory."""
-    policy: str | None = None
-    """Built-in baseline instead of a checkpoint: zero (passive) or hover."""
+
+Duration = Annotated[float, arg(name="duration", metavar="S")]  # duration_s: the flag --duration
+
+
+POLICY_SOURCE = create_mutex_group(required=True, title="the policy (one of)")
+FOOT_CONTACT = create_mutex_group(required=False, title="the foot contact (at most one of)")
+
+
+@dataclass
+class RolloutArgs:
+    """The options evaluate.py, play.py and export_usd.py share: the env config, the command, the size, the seed and
+    the device of one rollout (:meth:`eval_args` makes the evaluation of it)."""
+
     task: str | None = None
     """Task whose env config is used; default: the checkpoint's, or hop_forward for the baselines."""
     vx: float | None = None
@@ -56,47 +69,73 @@ class EvalArgs:
     """Target apex height [m]; default 0.4 (clamped into the training range)."""
     num_envs: int = 10
     """Parallel trials (different initial states)."""
-    duration_s: float = 10.0
+    duration_s: Duration = 10.0
     """Rollout length [s]."""
     seed: int = 0
+    """Seed of torch and of the envs' initial states, in [0, 2^31)."""
     device: str = "cpu"
+    """Warp/torch device: cpu or cuda:K."""
+
+    def eval_args(self, **settings) -> EvalArgs:
+        """The evaluation of this rollout: these fields, with ``settings`` (EvalArgs fields) on top."""
+        return EvalArgs(**{f.name: getattr(self, f.name) for f in fields(RolloutArgs)} | settings)
+
+
+@dataclass
+class EvalArgs(RolloutArgs):
+    """What one ``scripts/evaluate.py`` call does (the CLI flags, one field each; the parser is
+    :func:`hopnewton.apps.evaluate.parse_args`)."""
+
+    checkpoint: Annotated[str | None, POLICY_SOURCE, arg(metavar="PATH")] = None
+    """model_*.pt, exported policy.pt, or a run directory."""
+    policy: Annotated[BuiltinPolicy | None, POLICY_SOURCE] = None
+    """Built-in baseline instead of a checkpoint: zero (passive) or hover."""
+    compare: Annotated[tuple[str, ...], POLICY_SOURCE, nargs(str, metavar="X")] = ()
+    """Policies (checkpoints, zero, hover) or metrics.json files to compare; the first is the reference."""
     mass_scale: float | None = None
     """Body mass (and inertia) scale of every env; None keeps 1 (or the randomized values)."""
-    restitution: float | None = None
-    """Nominal foot-ground restitution e in [0, 1), mapped to a contact damping ratio by restitution_to_dampratio."""
-    contact_dampratio: float | None = None
-    """MuJoCo contact damping ratio of the foot (1 = plastic impact, lower = bouncier); excludes --restitution."""
+    restitution: Annotated[float | None, FOOT_CONTACT] = None
+    """Nominal foot-ground restitution e in [0, 1) (default 0: plastic), mapped to a contact damping ratio by
+    restitution_to_dampratio."""
+    contact_dampratio: Annotated[float | None, FOOT_CONTACT] = None
+    """MuJoCo contact damping ratio of the foot (default 1: a plastic impact; lower is bouncier)."""
     randomize: bool = False
     """Keep the task's domain randomization (mass, contact damping, motor gains)."""
     sweep: bool = False
     """Tracking across speeds: ``trials`` envs per speed in ``sweep_speeds``, one batched run."""
-    sweep_speeds: tuple[float, ...] = SWEEP_SPEEDS
+    sweep_speeds: Annotated[tuple[float, ...], nargs(float, metavar="V")] = SWEEP_SPEEDS
+    """Commanded speeds of --sweep [m/s]."""
     trials: int = 10
     """Envs per speed in a sweep, per cell in a grid."""
     grid: bool = False
     """Command grid: ``trials`` envs per cell (v_x,cmd, z_tgt) of grid_speeds x grid_heights, one batched run."""
-    grid_speeds: tuple[float, ...] = GRID_SPEEDS
-    grid_heights: tuple[float, ...] = GRID_HEIGHTS
-    step: tuple[float, float] | None = None
-    """(V0, V1): every env is commanded V0 until ``step_time_s``, then V1 [m/s] (z at ``z``)."""
-    step_time_s: float = DEFAULT_STEP_TIME
+    grid_speeds: Annotated[tuple[float, ...], nargs(float, metavar="V")] = GRID_SPEEDS
+    """v_x,cmd of the --grid cells [m/s]."""
+    grid_heights: Annotated[tuple[float, ...], nargs(float, metavar="Z")] = GRID_HEIGHTS
+    """z_tgt of the --grid cells [m]."""
+    step: Annotated[tuple[float, float] | None, nargs(float, 2, "V0 V1")] = None
+    """A command step: every env is commanded V0 until ``step_time_s``, then V1 [m/s] (z at ``z``)."""
+    step_time_s: Annotated[float, arg(name="step-time")] = DEFAULT_STEP_TIME
     """Time of the command step [s], in (0, duration)."""
-    compare: list[str] = field(default_factory=list)
-    """Policies or metrics.json files to compare; the first is the reference."""
     out: Path = REPO_ROOT / "out" / "eval"
+    """Output directory (on the command line, default: a new out/eval/<YYYY-mm-dd_HH-MM-SS>/)."""
     transient_fraction: float = 0.3
     """Leading fraction of the duration left out of the steady-state metrics."""
     allow_out_of_range: bool = False
     """Run commands outside the policy's training range (with a warning) instead of refusing."""
     figures: bool = True
+    """Write the figures too; --no-figures writes metrics.json and trajectory.npz only."""
     progress: bool = True
+    """A progress bar on stderr; --no-progress shows none."""
     overwrite: bool = False
     """Write into a non-empty ``out`` (replacing files of the same name); without it such a folder is refused."""
     record: Path | None = None
     """Also write a video (.mp4 or .gif) of env ``record_env`` of the rollout (hopnewton/eval/render.py)."""
     record_fps: float = 30.0
+    """Video frame rate (30: real time)."""
     record_env: int = 0
-    record_size: tuple[int, int] = (640, 360)
+    """Which env the video shows."""
+    record_size: Suppress[tuple[int, int]] = (640, 360)
     """Video width and height [pixels]."""
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -40,7 +41,7 @@ _PHYSICS_PREFIXES = ("physics:", "mjc:", "newton:", "material:binding")
 TRAIL_WIDTH_M = 0.004
 SPEED_CMAP = "turbo"
 STILL_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg")  # what matplotlib's Agg backend writes
-WRITERS = ("hopnewton", "newton")
+Writer = Literal["hopnewton", "newton"]  # who writes the stage: this module, or Newton's ViewerUSD (newton_writer)
 
 
 @dataclass
