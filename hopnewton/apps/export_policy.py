@@ -11,9 +11,13 @@ section rsl-rl can build an actor from; and that actor takes the checkpoint's we
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
-from hopnewton.util.cli import ArgumentParser, best_line
+from tyro.conf import Positional, arg
+
+from hopnewton.util.cli import best_line
 
 
 class ExportError(ValueError):
@@ -93,18 +97,24 @@ def export(checkpoint: str | Path, out_dir: str | Path | None = None, overwrite:
     return export_policy(runner, out_dir, config["task"], env_cfg)
 
 
+@dataclass
+class ExportPolicyArgs:
+    """Export a training checkpoint as TorchScript + ONNX (observation -> throttle)."""
+
+    checkpoint: Annotated[Positional[Path], arg(metavar="CHECKPOINT")]
+    """RUN/model_N.pt (its folder holds the run's config.json)."""
+    out_dir: Annotated[Positional[Path | None], arg(metavar="OUT_DIR")] = None
+    """Output folder (default: exported_<stem>/ beside the checkpoint)."""
+    overwrite: bool = False
+    """Write into OUT_DIR even if it is not empty."""
+
+
 def main(argv: list[str] | None = None) -> int:
     from hopnewton.physics.asset import AssetError
-    from hopnewton.util.cli import run_cli
+    from hopnewton.util.cli import parse, run_cli
     from hopnewton.util.outputs import OutputError
 
-    p = ArgumentParser(description="Export a training checkpoint as TorchScript + ONNX (observation -> throttle).")
-    p.add_argument("checkpoint", type=Path, help="RUN/model_N.pt (its folder holds the run's config.json)")
-    p.add_argument(
-        "out_dir", type=Path, nargs="?", help="output folder (default: exported_<stem>/ beside the checkpoint)"
-    )
-    p.add_argument("--overwrite", action="store_true", help="write into OUT_DIR even if it is not empty")
-    a = p.parse_args(argv)
+    a = parse(ExportPolicyArgs, argv)
 
     def body():
         paths = export(a.checkpoint, a.out_dir, a.overwrite)

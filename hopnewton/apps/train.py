@@ -3,73 +3,25 @@
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from hopnewton.eval.settings import MIN_HOP_HZ, EvalArgs
 from hopnewton.rl.checkpoints import TrainError, final_checkpoint
 from hopnewton.rl.train import train
 from hopnewton.rl.train_args import TrainArgs
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import parse
 
 
 def parse_args(argv: list[str] | None = None) -> TrainArgs:
-    d = TrainArgs
-    p = ArgumentParser(
-        description="Train a hopping policy with rsl-rl PPO.",
-        epilog="Trailing key=value pairs override config fields, e.g. env.reward.w_phase=0 "
-        "ppo.algorithm.learning_rate=3e-4 (see config.json of a run for every key).",
-        argument_default=argparse.SUPPRESS,
-    )
-    p.add_argument("--task", help=f"task name (see tasks/__init__.py; default {d.task})")
-    p.add_argument("--num-envs", type=int, help="default: the task's budget (4096 on CUDA, 64 on CPU)")
-    p.add_argument("--device", help="cpu or cuda:K (default: CUDA when available)")
-    p.add_argument(
-        "--max-iterations",
-        type=int,
-        help="PPO iterations of the whole training, which --resume continues to (default: the task's budget)",
-    )
-    p.add_argument("--seed", type=int, help=f"default {d.seed}")
-    p.add_argument("--run-name", help=f"suffix of the run folder (default {d.run_name})")
-    p.add_argument("--resume", help="continue the training of this checkpoint (model_*.pt) to its budget")
-    p.add_argument(
-        "--init-from",
-        metavar="CKPT",
-        help="start from this checkpoint's actor and critic weights (normalizers included) with a fresh optimizer "
-        "and iteration 0, e.g. a committed models/<task>/model_*.pt (excludes --resume)",
-    )
-    p.add_argument(
-        "--from-scratch",
-        action="store_true",
-        help="on a CPU, start from random weights instead of the task's committed starting policy (tasks/: "
-        "cpu_init_from); a GPU run always starts from scratch",
-    )
-    p.add_argument("--logger", choices=("tensorboard", "wandb"), help=f"default {d.logger}")
-    p.add_argument("--log-root", type=Path, help="where the run folders go (default: logs/)")
-    p.add_argument("--time-limit-s", type=float, help="stop (save, export) after the iteration that crosses this")
-    p.add_argument(
-        "--ppo-preset",
-        choices=("task", "paper"),
-        help="task (default): the task's PPO config (GPU scale); paper: Table II mapped onto rsl-rl (tasks/ppo.py)",
-    )
-    p.add_argument(
-        "--reward-preset",
-        choices=("task", "paper"),
-        help="task (default): the task's reward (the recipe); paper: the paper's reward as written "
-        "(RewardConfig.paper), with the task's ablation applied on top",
-    )
-    p.add_argument(
-        "--no-final-eval",
-        dest="final_eval",
-        action="store_false",
-        help="skip the short evaluation of the final policy and its summary line",
-    )
-    p.add_argument("overrides", nargs="*", metavar="key=value")
-    given = vars(p.parse_intermixed_args(argv))
-    return TrainArgs(**given, argv=tuple(argv if argv is not None else sys.argv[1:]))
+    """The command line as ``TrainArgs`` (its fields are the flags, their docstrings the help); the ``key=value``
+    overrides may stand anywhere among the options."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parse(TrainArgs, argv, description="Train a hopping policy with rsl-rl PPO.", rest_into="overrides")
+    return replace(args, argv=tuple(argv))
 
 
 # The short evaluation at the end of every run: envs and seconds (the command: 1 m/s and 0.4 m, clamped into the

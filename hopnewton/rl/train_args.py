@@ -9,6 +9,9 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
+
+from tyro.conf import Positional, Suppress, arg
 
 from hopnewton import REPO_ROOT
 from hopnewton.rl.checkpoints import TrainError, final_checkpoint
@@ -17,29 +20,46 @@ from hopnewton.util.config_tree import OverrideError
 
 @dataclass
 class TrainArgs:
-    """``scripts/train.py``'s options: each default is here, and the parser below fills only what was given."""
+    """``scripts/train.py``'s options (the flags, one field each, with their help and defaults)."""
 
     task: str = "hop_forward"
+    """Task name (tasks/__init__.py)."""
     num_envs: int | None = None
-    """None: the task's budget (4096 on CUDA, 64 on a CPU)."""
+    """Parallel envs; None: the task's budget (4096 on CUDA, 64 on a CPU)."""
     device: str | None = None
-    """None: CUDA when available."""
+    """cpu or cuda:K; None: CUDA when available."""
     max_iterations: int | None = None
-    """PPO iterations of the whole training (a --resume continues to it); None: the task's budget."""
+    """PPO iterations of the whole training, which --resume continues to; None: the task's budget."""
     seed: int = 0
+    """Seed of the envs and of PPO, in [0, 2^31)."""
     run_name: str = "run"
+    """Suffix of the run folder (logs/<task>/<time>_<run_name>)."""
     resume: str | None = None
-    logger: str = "tensorboard"
-    log_root: Path = REPO_ROOT / "logs"
-    overrides: list[str] = field(default_factory=list)
-    time_limit_s: float | None = None
-    ppo_preset: str = "task"
-    reward_preset: str = "task"
-    argv: tuple[str, ...] = ()
-    """The command line as given (record.json)."""
-    final_eval: bool = True
-    init_from: str | None = None
+    """Continue the training of this checkpoint (model_*.pt) to its budget."""
+    init_from: Annotated[str | None, arg(metavar="CKPT")] = None
+    """Start from this checkpoint's actor and critic weights (normalizers included) with a fresh optimizer and
+    iteration 0, e.g. a committed models/<task>/model_*.pt (excludes --resume)."""
     from_scratch: bool = False
+    """On a CPU, start from random weights instead of the task's committed starting policy (tasks/: cpu_init_from);
+    a GPU run always starts from scratch."""
+    logger: Literal["tensorboard", "wandb"] = "tensorboard"
+    """Where the training curves go."""
+    log_root: Path = REPO_ROOT / "logs"
+    """Where the run folders go."""
+    time_limit_s: float | None = None
+    """Stop (save, export) after the iteration that crosses this many seconds."""
+    ppo_preset: Literal["task", "paper"] = "task"
+    """task: the task's PPO config (GPU scale); paper: Table II mapped onto rsl-rl (tasks/ppo.py)."""
+    reward_preset: Literal["task", "paper"] = "task"
+    """task: the task's reward (the recipe); paper: the paper's reward as written (RewardConfig.paper),
+    with the task's ablation applied on top."""
+    final_eval: bool = True
+    """End with a short evaluation of the final policy and its summary line; --no-final-eval skips it."""
+    overrides: Annotated[list[str], Positional, arg(metavar="key=value")] = field(default_factory=list)
+    """Config fields to override, anywhere on the line, e.g. env.reward.w_phase=0 ppo.algorithm.learning_rate=3e-4
+    (a run's config.json lists every key)."""
+    argv: Suppress[tuple[str, ...]] = ()
+    """The command line as given (record.json)."""
 
 
 def default_device() -> str:
