@@ -25,10 +25,10 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import parse
 
 NONFINITE = (math.nan, math.inf, -math.inf)
 EXTREME = (1.0e6, -1.0e6, 3.0e38, -3.0e38)
@@ -44,11 +44,15 @@ class FuzzConfig:
     """What one fuzz run does. Probabilities are per action entry, per env and step, or per env."""
 
     task: str = "hop_forward"
+    """Task whose env is fuzzed."""
     device: str = "cpu"
+    """cpu or cuda:K."""
     num_envs: int = 64
+    """Parallel envs."""
     steps: int = 200
     """Control steps; env-steps = num_envs x steps."""
     seed: int = 0
+    """Seed of the hostile inputs and of the envs, in [0, 2^31)."""
     p_extreme: float = 0.05
     """Probability of an extreme finite action entry (clipped by the env)."""
     p_nonfinite: float = 0.05
@@ -58,6 +62,7 @@ class FuzzConfig:
     p_state: float = 0.02
     """Fraction of envs given a NaN joint state every ``state_every`` steps."""
     state_every: int = 10
+    """Steps between NaN-state injections."""
 
     def validate(self) -> None:
         import tasks
@@ -241,23 +246,20 @@ def summary(report: dict) -> str:
     )
 
 
+@dataclass
+class FuzzArgs(FuzzConfig):
+    """Fuzz the env with hostile actions, commands and states: ``scripts/fuzz.py``'s options."""
+
+    json: Path | None = None
+    """Also write the report here."""
+    overwrite: bool = False
+    """Replace --json if it exists."""
+
+
 def parse_args(argv: list[str] | None = None) -> tuple[FuzzConfig, Path | None, bool]:
-    d = FuzzConfig()
-    p = ArgumentParser(description="Fuzz the env with hostile actions, commands and states.")
-    p.add_argument("--task", default=d.task)
-    p.add_argument("--device", default=d.device, help="cpu or cuda:K (default cpu)")
-    p.add_argument("--num-envs", type=int, default=d.num_envs)
-    p.add_argument("--steps", type=int, default=d.steps, help="control steps (env-steps = num-envs x steps)")
-    p.add_argument("--seed", type=int, default=d.seed)
-    for name in ("p_extreme", "p_nonfinite", "p_command", "p_state"):
-        p.add_argument(f"--{name.replace('_', '-')}", type=float, default=getattr(d, name))
-    p.add_argument("--state-every", type=int, default=d.state_every, help="steps between NaN-state injections")
-    p.add_argument("--json", type=Path, help="also write the report here")
-    p.add_argument("--overwrite", action="store_true", help="replace --json if it exists")
-    a = p.parse_args(argv)
-    cfg = FuzzConfig(
-        a.task, a.device, a.num_envs, a.steps, a.seed, a.p_extreme, a.p_nonfinite, a.p_command, a.p_state, a.state_every
-    )
+    """The command line as (the run's ``FuzzConfig``, --json, --overwrite)."""
+    a = parse(FuzzArgs, argv)
+    cfg = FuzzConfig(**{f.name: getattr(a, f.name) for f in fields(FuzzConfig)})
     return cfg, a.json, a.overwrite
 
 

@@ -37,10 +37,14 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
+
+from tyro.conf import Positional, arg
 
 from hopnewton import REPO_ROOT
 from hopnewton.tools.reproduce.plan import PAPER_HEADLINE
 from hopnewton.tools.sweep_tables import rank, ranking_table, seeds_table, summarize_seeds
+from hopnewton.util.cli import nargs
 
 TREE_IGNORE = (".git", ".venv", "logs", "out", ".gpuwheels", ".gpujobs", "__pycache__", "*.egg-info", ".ruff_cache")
 
@@ -392,51 +396,50 @@ def run_sweep(args) -> list[dict]:
 
 @dataclass
 class SweepArgs:
-    spec: Path
+    """Train candidate recipes side by side, evaluate each, rank them."""
+
+    spec: Annotated[Positional[Path], arg(metavar="SPEC")]
+    """The sweep's TOML file (task, seeds, [[candidate]] name, task_file, overrides)."""
     out: Path
+    """Candidates' runs, evaluations, ranking."""
     device: str | None = None
+    """Training device, cpu or cuda:K (default: train.py's, CUDA when available)."""
     eval_device: str | None = None
-    only: list[str] | None = None
+    """Evaluation device (default: --device, else cpu)."""
+    only: Annotated[tuple[str, ...] | None, nargs(str, metavar="NAME")] = None
+    """These candidates of the spec only (a name, or name_sK for one seed)."""
     parallel: int = 2
+    """Jobs at once (2: one per core of a 2-core CPU)."""
     threads: int | None = 1
+    """OMP_NUM_THREADS of each job."""
     time_limit_s: float | None = None
+    """Each training stops (saves, exports) after this many seconds; resume later."""
     max_iterations: int | None = None
+    """Every candidate's budget instead of its task's (a test run)."""
     num_envs: int | None = None
+    """Every candidate's envs instead of its task's (a test run)."""
     grid_trials: int = 8
+    """Envs per grid cell."""
     eval_duration: float = 10.0
+    """Seconds per evaluation rollout."""
     train: bool = True
-    evaluate: bool = True
+    """Train what is not trained yet; --no-train evaluates and ranks what is there."""
+    evaluate: Annotated[bool, arg(name="eval")] = True
+    """Evaluate what is trained; --no-eval trains only (and ranks what was evaluated)."""
     keep_trees: bool = False
+    """Keep the candidates' tree copies under OUT/trees."""
 
 
 def parse_args(argv: list[str] | None = None) -> SweepArgs:
-    from hopnewton.util.cli import ArgumentParser
+    """The command line as ``SweepArgs`` (its fields are the flags, their docstrings the help)."""
+    from hopnewton.util.cli import parse, usage_error
 
-    p = ArgumentParser(description="Train candidate recipes side by side, evaluate each, rank them.")
-    p.add_argument(
-        "spec", type=Path, help="the sweep's TOML file (task, seeds, [[candidate]] name, task_file, overrides)"
-    )
-    p.add_argument("--out", type=Path, required=True, help="candidates' runs, evaluations, ranking")
-    p.add_argument("--device", help="training device, cpu or cuda:K (default: train.py's, CUDA when available)")
-    p.add_argument("--eval-device", help="evaluation device (default: --device, else cpu)")
-    p.add_argument("--only", nargs="+", help="these candidates of the spec only (a name, or name_sK for one seed)")
-    p.add_argument("--parallel", type=int, default=2, help="jobs at once (default 2: one per core of a 2-core CPU)")
-    p.add_argument("--threads", type=int, default=1, help="OMP_NUM_THREADS of each job (default 1)")
-    p.add_argument("--time-limit-s", type=float, help="each training stops (saves, exports) after this; resume later")
-    p.add_argument("--max-iterations", type=int, help="every candidate's budget instead of its task's (a test run)")
-    p.add_argument("--num-envs", type=int, help="every candidate's envs instead of its task's (a test run)")
-    p.add_argument("--grid-trials", type=int, default=8, help="envs per grid cell (default 8)")
-    p.add_argument("--eval-duration", type=float, default=10.0, help="seconds per evaluation rollout (default 10)")
-    p.add_argument("--no-train", dest="train", action="store_false", help="evaluate and rank what is there")
-    p.add_argument("--no-eval", dest="evaluate", action="store_false", help="train only (rank what was evaluated)")
-    p.add_argument("--keep-trees", action="store_true", help="keep the candidates' tree copies under OUT/trees")
-    ns = p.parse_args(argv)
-    args = SweepArgs(**vars(ns))
+    args = parse(SweepArgs, argv)
     for name in ("parallel", "grid_trials"):
         if getattr(args, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be at least 1")
+            usage_error(f"--{name.replace('_', '-')} must be at least 1")
     if args.threads is not None and args.threads < 1:
-        p.error("--threads must be at least 1")
+        usage_error("--threads must be at least 1")
     args.out = args.out.resolve()
     return args
 

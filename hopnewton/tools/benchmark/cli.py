@@ -5,7 +5,11 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
+
+from tyro.conf import arg
 
 from hopnewton import REPO_ROOT
 from hopnewton.tools.benchmark.config import (
@@ -21,7 +25,7 @@ from hopnewton.tools.benchmark.measure import measure_num_envs
 from hopnewton.tools.benchmark.mujoco_c import measure_mujoco_c
 from hopnewton.tools.benchmark.report import _num_cores, collect_meta, device_name, failures, save
 from hopnewton.tools.benchmark.sweep import measure_profile, measure_sweep
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import nargs, parse
 from hopnewton.util.outputs import fresh_dir
 
 
@@ -83,61 +87,61 @@ def _json_arg(text: str, what: str):
         raise BenchmarkError(f"{what} is not valid JSON ({exc.msg} at column {exc.colno}): {text}") from None
 
 
-def _join(values) -> str:
-    return " ".join(map(str, values))
+@dataclass
+class BenchArgs:
+    """Throughput of the hopper stack on one device, from raw mujoco_warp to a PPO iteration, against MuJoCo C on
+    the same machine: ``scripts/benchmark.py``'s options (None: the default of the device, or of --quick)."""
+
+    device: str | None = None
+    """cpu or cuda:K (default: cuda:0 when available)."""
+    num_envs: Annotated[tuple[int, ...] | None, nargs(int, metavar="N")] = None
+    """Numbers of envs (default CUDA 1024 4096 16384 65536; CPU 16 64 256, --quick 4 16: config.py's)."""
+    steps: int | None = None
+    """Control steps per timed repeat (default 50; --quick 5)."""
+    repeats: int | None = None
+    """Timed repeats, median reported (default 5; --quick 2)."""
+    warmup: int | None = None
+    """Untimed steps before each measurement (default 5; --quick 1)."""
+    train_iterations: int | None = None
+    """Timed PPO iterations (default 3; --quick 1)."""
+    quick: bool = False
+    """Smoke run: few steps, repeats and iterations."""
+    task: str = "hop_forward"
+    """Task whose env and PPO configs are used."""
+    solver_options: Annotated[str, arg(metavar="JSON")] = "{}"
+    """SolverMuJoCo options for every main-table measurement, e.g. '{"iterations": 1, "ls_iterations": 4}'."""
+    sweep_options: bool = False
+    """Also time a few solver option sets at one N (each set as is, not merged with --solver-options)."""
+    sweep_num_envs: int | None = None
+    """N of the sweep (default 4096 CUDA, 64 CPU)."""
+    sweep_sets: Annotated[str | None, arg(metavar="JSON")] = None
+    """JSON list of option objects replacing the default sets."""
+    profile: bool = False
+    """Per-kernel times of one env step (CUDA)."""
+    profile_num_envs: int = 4096
+    """N of the profile."""
+    actions: Literal["random", "zero"] = "random"
+    """Actions of the env rows: random (uniform in [-1, 1], fixed per env) or zero (throttle 0.5)."""
+    no_graph: bool = False
+    """Eager launches instead of graph replay."""
+    skip: Annotated[tuple[str, ...], nargs(str, "*", choices=tuple(GROUPS))] = ()
+    """Groups to leave out."""
+    mujoco_c_batch: int | None = None
+    """MuJoCo C rollouts (default 128; --quick 16)."""
+    mujoco_c_threads: int = 0
+    """Threads of the all-cores row (0: every core)."""
+    seed: int = 0
+    """Seed of the actions and initial states."""
+    out: Path | None = None
+    """Output folder (default: a new out/benchmarks/<device-name>/<time>/)."""
+    overwrite: bool = False
+    """Write into --out even if it is not empty."""
 
 
 def parse_args(argv: list[str] | None = None) -> BenchConfig:
+    """The command line as ``BenchArgs``, resolved into the run's ``BenchConfig``."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    p = ArgumentParser(
-        description="Throughput of the hopper stack on one device, from raw mujoco_warp to a PPO iteration, "
-        "against MuJoCo C on the same machine.",
-    )
-    p.add_argument("--device", default=None, help="cpu or cuda:K (default: cuda:0 when available)")
-    p.add_argument(
-        "--num-envs",
-        type=int,
-        nargs="+",
-        default=None,
-        help=f"numbers of envs (default CUDA {_join(CUDA_NUM_ENVS)}; CPU {_join(CPU_NUM_ENVS)}, "
-        f"--quick {_join(QUICK_CPU_NUM_ENVS)})",
-    )
-    p.add_argument("--steps", type=int, default=None, help="control steps per timed repeat (default 50; --quick 5)")
-    p.add_argument("--repeats", type=int, default=None, help="timed repeats, median reported (default 5; --quick 2)")
-    p.add_argument(
-        "--warmup", type=int, default=None, help="untimed steps before each measurement (default 5; --quick 1)"
-    )
-    p.add_argument("--train-iterations", type=int, default=None, help="timed PPO iterations (default 3; --quick 1)")
-    p.add_argument("--quick", action="store_true", help="smoke run: few steps, repeats and iterations")
-    p.add_argument("--task", default="hop_forward")
-    p.add_argument(
-        "--solver-options",
-        default="{}",
-        metavar="JSON",
-        help='SolverMuJoCo options for every main-table measurement, e.g. \'{"iterations": 1, "ls_iterations": 4}\'',
-    )
-    p.add_argument(
-        "--sweep-options",
-        action="store_true",
-        help="also time a few solver option sets at one N (each set as is, not merged with --solver-options)",
-    )
-    p.add_argument("--sweep-num-envs", type=int, default=None, help="N of the sweep (default 4096 CUDA, 64 CPU)")
-    p.add_argument(
-        "--sweep-sets", default=None, metavar="JSON", help="JSON list of option objects replacing the default sets"
-    )
-    p.add_argument("--profile", action="store_true", help="per-kernel times of one env step (CUDA)")
-    p.add_argument("--profile-num-envs", type=int, default=4096)
-    p.add_argument("--actions", choices=("random", "zero"), default="random")
-    p.add_argument("--no-graph", action="store_true", help="eager launches instead of graph replay")
-    p.add_argument("--skip", nargs="*", default=[], choices=list(GROUPS), help="groups to leave out")
-    p.add_argument("--mujoco-c-batch", type=int, default=None, help="MuJoCo C rollouts (default 128; --quick 16)")
-    p.add_argument("--mujoco-c-threads", type=int, default=0, help="threads of the all-cores row (0: every core)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--out", type=Path, default=None, help="output folder (default: a new out/benchmarks/<device-name>/<time>/)"
-    )
-    p.add_argument("--overwrite", action="store_true", help="write into --out even if it is not empty")
-    a = p.parse_args(argv)
+    a = parse(BenchArgs, argv)
 
     from hopnewton.rl.train_args import default_device
     from hopnewton.util.limits import ResourceError, check_num_envs

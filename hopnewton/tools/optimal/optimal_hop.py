@@ -7,8 +7,10 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+from tyro.conf import Suppress, arg
 
 from hopnewton import REPO_ROOT
 from hopnewton.eval.settings import GRID_HEIGHTS, GRID_SPEEDS
@@ -22,6 +24,7 @@ from hopnewton.tools.optimal.floor_table import (
     nearest_periodic,
     ramp_speeds,
 )
+from hopnewton.util.cli import nargs
 
 DEFAULT_OUT = REPO_ROOT / "out" / "optimal"
 
@@ -40,17 +43,17 @@ class OptimalArgs:
     """Apex height of the body COM [m]."""
     check: bool = False
     """Print the gradient check and the unpowered-drop comparison (hopnewton.tools.optimal.checks) and exit."""
-    tables: Path | None = None
+    tables: Annotated[Path | None, arg(metavar="JSON")] = None
     """Print the markdown table of a floor table (--grid's floor.json) and exit; with --out, also draw
     <out>/floor_grid.png (the floor against the speed, per height)."""
-    replot: Path | None = None
+    replot: Annotated[Path | None, arg(metavar="JSON")] = None
     """Redraw the figure of a hop JSON this script wrote (no optimization; with --policy, beside that policy). The
     hop held in MuJoCo under feedback, the study of docs/OPTIMAL.md's closed loop, is ``python -m studies.optimal.hold``
     on such a JSON (studies/README.md)."""
     grid: bool = False
     """The command grid GRID_SPEEDS x GRID_HEIGHTS instead of one command (each height from 0 m/s up, through the
     --ramp continuation, each speed warm-starting the next)."""
-    periods: tuple[int, ...] = (0, 2)
+    periods: Annotated[tuple[int, ...], nargs(int)] = (0, 2)
     """Hop periods tried, in control steps (10 ms) added to the spring-mass estimate; the lowest floor is kept."""
     iters: int = 80
     """L-BFGS-B iterations per penalty stage."""
@@ -71,12 +74,12 @@ class OptimalArgs:
     floor_json: Path | None = None
     """With --grid: also write the floor table here (docs/optimal_floor.json, ``hopnewton.FLOOR_TABLE``, is the one
     evaluation reads; the wheel carries it)."""
-    cells: tuple[tuple[float, float], ...] = ()
+    cells: Annotated[tuple[tuple[float, float], ...], nargs(cell_arg, metavar="V:Z")] = ()
     """Solve only these (v_x, z) commands (``--cells V:Z ...``), each by a continuation from the nearest periodic hop
     of the --warm files and the --floor-json table (same height, highest speed not above the command; a cold start
     from 0 m/s where there is none), merged into --floor-json (a cell is replaced only by a better hop: periodic
     before not, then the lower power)."""
-    warm: tuple[Path, ...] = ()
+    warm: Annotated[tuple[Path, ...], nargs(Path, metavar="JSON")] = ()
     """With --cells: hop JSONs this script wrote (one command's, or a floor table's ``details``) to warm-start from."""
     refine: int = 1
     """With --cells: how often per cell a non-periodic continuation stage is retried via the speed halfway between
@@ -85,44 +88,18 @@ class OptimalArgs:
     """A single command above this speed is reached by a continuation 0, ramp, 2 ramp, ... m/s, each hop
     warm-starting the next (a cold start at 1.5 m/s finds no periodic hop, nor do steps of 0.5 m/s)."""
     device: str = "cpu"
-    argv: tuple[str, ...] | None = None
+    """Warp device."""
+    argv: Suppress[tuple[str, ...] | None] = None
     """The command line (None: sys.argv), recorded with each hop as the command that made it."""
 
 
 def parse_args(argv: list[str] | None = None) -> OptimalArgs:
-    """The command line as ``OptimalArgs``: its defaults are the dataclass's; the parser fills what was given."""
-    import argparse
+    """The command line as ``OptimalArgs`` (its fields are the flags, their docstrings the help), checked."""
+    from hopnewton.util.cli import parse
 
-    from hopnewton.util.cli import ArgumentParser
-
-    d = OptimalArgs
-    p = ArgumentParser(
-        prog="optimal_hop.py",
-        description="The power floor of a periodic hop, by differentiating.",
-        argument_default=argparse.SUPPRESS,
-    )
-    p.add_argument("--vx", type=float, help=f"mean forward speed [m/s] (default {d.vx:g})")
-    p.add_argument("--z", type=float, help=f"apex height [m] (default {d.z:g})")
-    p.add_argument("--grid", action="store_true", help="v_x in {0,0.5,1,1.5,2} x z in {0.35,0.5,0.65}")
-    p.add_argument("--check", action="store_true", help="print the gradient and contact checks and exit")
-    p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown table of a floor.json and exit")
-    p.add_argument("--replot", type=Path, metavar="JSON", help="redraw the figure of a hop JSON this script wrote")
-    p.add_argument("--periods", type=int, nargs="+", help="period offsets [control steps]")
-    p.add_argument("--iters", type=int, help=f"L-BFGS-B iterations per penalty stage (default {d.iters})")
-    p.add_argument("--stall-rounds", type=int, help="Adam restarts where L-BFGS-B stalls")
-    p.add_argument("--restore-steps", type=int, help=f"residual-only LM steps where not periodic ({d.restore_steps})")
-    p.add_argument("--replay-hops", type=int, help=f"hops of the MuJoCo replay (default {d.replay_hops})")
-    p.add_argument("--policy", help="checkpoint or run folder to draw beside the optimal hop")
-    p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
-    p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
-    p.add_argument("--floor-json", type=Path, help="with --grid: also write the floor table here")
-    p.add_argument("--cells", type=cell_arg, nargs="+", metavar="V:Z", help="solve only these commands")
-    p.add_argument("--warm", type=Path, nargs="+", metavar="JSON", help="with --cells: hops to start from")
-    p.add_argument("--refine", type=int, help=f"with --cells: midpoint retries per cell (default {d.refine})")
-    p.add_argument("--ramp", type=float, help=f"speed step of the continuation [m/s] (default {d.ramp:g})")
-    p.add_argument("--device", help=f"Warp device (default {d.device})")
-    given = {k: tuple(v) if isinstance(v, list) else v for k, v in vars(p.parse_args(argv)).items()}
-    args = OptimalArgs(**given, argv=None if argv is None else tuple(argv))
+    description = "The power floor of a periodic hop, by differentiating."
+    args = parse(OptimalArgs, argv, prog="optimal_hop.py", description=description)
+    args.argv = None if argv is None else tuple(argv)
     check_args(args)
     return args
 
@@ -163,15 +140,12 @@ def check_args(args: OptimalArgs) -> None:
 
 
 def cell_arg(text: str) -> tuple[float, float]:
-    """``V:Z`` -> (v_x, z); argparse turns the ValueError into its one-line usage error."""
+    """``V:Z`` -> (v_x, z); a ValueError in argparse's words otherwise (``--cells`` turns it into a usage error)."""
     try:
         vx, z = (float(v) for v in text.split(":"))
     except ValueError:
-        raise ValueError(text) from None
+        raise ValueError(f"invalid V:Z cell value: {text!r}") from None
     return vx, z
-
-
-cell_arg.__name__ = "V:Z cell"  # argparse's message: "invalid V:Z cell value: '1.5'"
 
 
 def optimize_command(vx: float, z: float, args: OptimalArgs, warm=None, log=print) -> tuple:

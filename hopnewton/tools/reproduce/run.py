@@ -15,7 +15,6 @@ it all without the bulky trajectories. The repository itself (``docs/RESULTS.md`
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -25,11 +24,14 @@ import tarfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
+
+from tyro.conf import Suppress, arg
 
 from hopnewton import REPO_ROOT
 from hopnewton.rl.checkpoints import final_checkpoint
 from hopnewton.tools.reproduce.plan import FULL, QUICK, Size, evaluations
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import nargs, parse
 
 
 class ReproduceError(RuntimeError):
@@ -124,52 +126,37 @@ def _train(task: str, out: Path, device: str, size: Size, seed: int, time_limit_
 
 @dataclass
 class ReproduceArgs:
-    """``scripts/reproduce.py``'s options: each default is here, and the parser fills only what was given."""
+    """Train every task side by side with its defaults, evaluate each, write RESULTS.md: ``scripts/reproduce.py``'s
+    options."""
 
     out: Path | None = None
-    """None: a new out/reproduce/<time>/ (``parse_args`` names it)."""
+    """Output directory; None: a new out/reproduce/<time>/ (``parse_args`` names it)."""
     device: str | None = None
-    """None: CUDA when available (--quick: cpu)."""
-    tasks: tuple[str, ...] = ()
-    """(): every task of tasks.TASKS."""
+    """cpu or cuda:K; None: CUDA when available (--quick: cpu)."""
+    tasks: Annotated[tuple[str, ...], nargs(str, metavar="TASK")] = ()
+    """The tasks to train; (): every task of tasks.TASKS."""
     quick: bool = False
+    """The same pipeline at toy size on the CPU (a smoke test)."""
     update_repo: bool = False
+    """Also write docs/RESULTS.md, docs/figures/results/ and models/<task>/ of this checkout."""
     seed: int = 0
+    """Seed of every training and evaluation."""
     time_limit_s: float | None = None
+    """A guard passed to every training (not part of the recipe)."""
     report_only: bool = False
-    resume: bool = False
-    """--continue."""
-    argv: tuple[str, ...] = ()
+    """Redo the report from the finished workers in --out."""
+    resume: Annotated[bool, arg(name="continue")] = False
+    """Finish a run in --out: keep its finished trainings and successful evaluations, do what is missing (a training
+    stopped by --time-limit-s continues from its last checkpoint; one that was killed starts again)."""
+    argv: Suppress[tuple[str, ...]] = ()
+    """The command line as given (reproduce.json)."""
 
 
 def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
+    """The command line as ``ReproduceArgs`` (its fields are the flags, their docstrings the help), checked."""
     import tasks
 
-    p = ArgumentParser(
-        description="Train every task side by side with its defaults, evaluate each, write RESULTS.md.",
-        argument_default=argparse.SUPPRESS,
-    )
-    p.add_argument("--out", type=Path, help="output directory (default out/reproduce/<time>)")
-    p.add_argument("--device", help="cpu or cuda:K (default: CUDA when available; --quick: cpu)")
-    p.add_argument("--tasks", nargs="+", metavar="TASK", help="default: every task")
-    p.add_argument("--quick", action="store_true", help="the same pipeline at toy size on the CPU (a smoke test)")
-    p.add_argument(
-        "--update-repo",
-        action="store_true",
-        help="also write docs/RESULTS.md, docs/figures/results/ and models/<task>/ of this checkout",
-    )
-    p.add_argument("--seed", type=int, help="default 0")
-    p.add_argument("--time-limit-s", type=float, help="a guard passed to every training (not part of the recipe)")
-    p.add_argument("--report-only", action="store_true", help="redo the report from the finished workers in --out")
-    p.add_argument(
-        "--continue",
-        dest="resume",
-        action="store_true",
-        help="finish a run in --out: keep its finished trainings and successful evaluations, do what is missing "
-        "(a training stopped by --time-limit-s continues from its last checkpoint; one that was killed starts "
-        "again)",
-    )
-    a = ReproduceArgs(**vars(p.parse_args(argv)))
+    a = parse(ReproduceArgs, argv)
     a.tasks = tuple(a.tasks or tasks.TASKS)
     unknown = [t for t in a.tasks if t not in tasks.TASKS]
     if unknown:
@@ -271,15 +258,26 @@ def reproduce(args: ReproduceArgs) -> Path:
     return path
 
 
+@dataclass
+class WorkerArgs:
+    """One worker of a reproduce run (``run_workers`` starts it): train one task, then evaluate it."""
+
+    worker: str
+    """The task."""
+    out: Path
+    """The reproduce run's directory."""
+    device: str
+    """cpu or cuda:K."""
+    seed: int = 0
+    """Seed of the training and the evaluations."""
+    quick: bool = False
+    """Toy sizes (QUICK) instead of the task's (FULL)."""
+    time_limit_s: float | None = None
+    """A guard passed to the training."""
+
+
 def _worker_main(argv: list[str]) -> int:
-    p = ArgumentParser()
-    p.add_argument("--worker", required=True)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--device", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--time-limit-s", type=float, default=None)
-    a = p.parse_args(argv)
+    a = parse(WorkerArgs, argv)
     from hopnewton import quiet_warp
 
     quiet_warp()

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import warp as wp
+from tyro.conf import arg
 
 from hopnewton.tools.sensitivity.study import (
     DEFAULT_OUT,
@@ -18,65 +18,48 @@ from hopnewton.tools.sensitivity.study import (
     run_study,
     study_settings,
 )
+from hopnewton.util.cli import nargs, parse
 
 
 class SensitivityError(ValueError):
     """A user error: printed as one line, exit status 2."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, no usage block
-        print(f"error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 @dataclass
 class SensitivityArgs:
-    """What one ``scripts/sensitivity.py`` call does."""
+    """Impact sensitivity J_xi = d qdot+/d(kd, m_b) of the hopper and parameter identification: what one
+    ``scripts/sensitivity.py`` call does."""
 
     quick: bool = False
     """3 stiffnesses x 2 speeds, one identification seed (< 1 min)."""
     device: str = "cpu"
-    stiffness: list[float] | None = None
+    """Warp device."""
+    stiffness: Annotated[tuple[float, ...] | None, nargs(float)] = None
     """Leg stiffnesses [N/m] (override the preset)."""
-    velocity: list[float] | None = None
+    velocity: Annotated[tuple[float, ...] | None, nargs(float)] = None
     """Touchdown speeds [m/s] (override the preset)."""
-    seeds: list[int] | None = None
+    seeds: Annotated[tuple[int, ...] | None, nargs(int)] = None
     """Identification noise seeds (override the preset)."""
     json: Path = DEFAULT_OUT / "sensitivity.json"
-    """Results JSON; the committed one is docs/sensitivity.json (pass it explicitly, with --overwrite)."""
+    """Results JSON (on the command line, default: sensitivity.json in a new out/sensitivity/<time>/);
+    the committed one is docs/sensitivity.json (pass it explicitly, with --overwrite)."""
     fig_dir: Path = DEFAULT_OUT / "figures"
-    """Folder of the three figures; the committed ones are in docs/figures."""
-    tables: Path | None = None
+    """Folder of the three figures (on the command line, default: figures/ in that same new folder);
+    the committed ones are in docs/figures."""
+    tables: Annotated[Path | None, arg(metavar="JSON")] = None
     """Print the markdown tables of an existing results JSON and exit (writes nothing)."""
     overwrite: bool = False
     """Replace an existing results JSON and figures; without it they are refused."""
 
 
 def parse_args(argv: list[str] | None = None) -> SensitivityArgs:
-    """The command line as ``SensitivityArgs``: its defaults are the dataclass's; the parser fills what was given."""
-    d = SensitivityArgs
-    p = _Parser(
-        description="Impact sensitivity J_xi = d qdot+/d(kd, m_b) of the hopper and parameter identification.",
-        argument_default=argparse.SUPPRESS,
-    )
-    p.add_argument("--quick", action="store_true", help="small sweep and one identification seed (< 1 min)")
-    p.add_argument("--device", help=f"Warp device (default {d.device})")
-    p.add_argument("--stiffness", type=float, nargs="+", help="leg stiffnesses [N/m] (overrides the preset)")
-    p.add_argument("--velocity", type=float, nargs="+", help="touchdown speeds [m/s] (overrides the preset)")
-    p.add_argument("--seeds", type=int, nargs="+", help="identification noise seeds (overrides the preset)")
-    p.add_argument("--json", type=Path, help="output JSON (default: sensitivity.json in a new out/sensitivity/<time>/)")
-    p.add_argument("--fig-dir", type=Path, help="figure folder (default: figures/ in that same new folder)")
-    p.add_argument("--tables", type=Path, metavar="JSON", help="print the markdown tables of a results JSON and exit")
-    p.add_argument("--overwrite", action="store_true", help="replace the JSON and figures if they exist")
-    given = vars(p.parse_args(argv))
-    if not {"json", "fig_dir"} <= given.keys():  # one new run folder for what was not given
-        from hopnewton.util.outputs import fresh_dir
+    """The command line as ``SensitivityArgs``; --json and --fig-dir not given: in one new run folder."""
+    from hopnewton.util.outputs import fresh_dir
 
-        run_dir = fresh_dir(DEFAULT_OUT)
-        given.setdefault("json", run_dir / "sensitivity.json")
-        given.setdefault("fig_dir", run_dir / "figures")
-    return SensitivityArgs(**given)
+    run_dir = fresh_dir(DEFAULT_OUT)
+    return parse(
+        SensitivityArgs, argv, default=SensitivityArgs(json=run_dir / "sensitivity.json", fig_dir=run_dir / "figures")
+    )
 
 
 def check_outputs(args: SensitivityArgs) -> None:
