@@ -5,7 +5,8 @@ python scripts/plot_motor.py            # writes docs/motor_efficiency.png
 
 from __future__ import annotations
 
-import argparse
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -16,29 +17,35 @@ import numpy as np  # noqa: E402
 
 from hopnewton import REPO_ROOT  # noqa: E402
 from hopnewton.physics.motor import MotorConfig, efficiency_peak, motor_power, motor_power_from_omega  # noqa: E402
-from hopnewton.util.cli import ArgumentParser  # noqa: E402
+from hopnewton.util.cli import parse  # noqa: E402
 from hopnewton.util.outputs import OutputError, check_output_file, fresh_dir  # noqa: E402
 
 
+@dataclass
+class PlotMotorArgs:
+    """Plot one rotor's power and efficiency against rotor speed (hopnewton.physics.motor, Table I parameters)."""
+
+    out: Path | None = None
+    """Figure (default: a new out/motor/<time>/motor_efficiency.png; the committed one:
+    --out docs/motor_efficiency.png --overwrite)."""
+    overwrite: bool = False
+    """Replace --out if it exists."""
+    mass_kg: float = 0.099
+    """Robot mass for the hover point [kg] (Table I)."""
+    g: float = 9.81
+    """Gravity [m/s^2]."""
+    dpi: int = 120
+    """Resolution of the figure [dots per inch]."""
+
+
 def main() -> None:
-    parser = ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        help="figure (default: a new out/motor/<time>/motor_efficiency.png; the committed one: "
-        "--out docs/motor_efficiency.png --overwrite)",
-    )
-    parser.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
-    parser.add_argument("--mass-kg", type=float, default=0.099, help="robot mass for the hover point (Table I)")
-    parser.add_argument("--g", type=float, default=9.81, help="gravity [m/s^2]")
-    parser.add_argument("--dpi", type=int, default=120)
-    args = parser.parse_args()
+    args = parse(PlotMotorArgs)
     args.out = args.out or fresh_dir(REPO_ROOT / "out" / "motor") / "motor_efficiency.png"
     try:
         check_output_file(args.out, args.overwrite, "--out")
     except OutputError as exc:
-        parser.exit(2, f"error: {exc}\n")
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
     cfg = MotorConfig()
     curve = motor_power_from_omega(np.linspace(0.0, cfg.omega_max, 733), cfg)
@@ -85,7 +92,6 @@ def main() -> None:
         ax.grid(alpha=0.3)
         ax.set_xlim(0.0, cfg.omega_max)
     fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=args.dpi)
     print(f"hover: {hover['omega']:.1f} rad/s, {hover['p_elec']:.4f} W/rotor, {4 * hover['p_elec']:.3f} W total")

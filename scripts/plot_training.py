@@ -1,17 +1,28 @@
 """Plot training curves: ``python scripts/plot_training.py --out FIG.png LABEL=RUN_DIR [LABEL=RUN_DIR ...]``."""
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
+
+from tyro.conf import Positional
 
 from hopnewton.eval.curves import plot_runs
-from hopnewton.util.cli import ArgumentParser
+from hopnewton.util.cli import nargs, parse
+
+
+@dataclass
+class PlotTrainingArgs:
+    """Plot training curves of runs side by side."""
+
+    out: Path
+    """The figure."""
+    runs: Annotated[Positional[tuple[str, ...]], nargs(str, metavar="LABEL=RUN_DIR")]
+    """The runs, each a run directory (holding config.json) with its label in the legend."""
 
 
 def main() -> int:
-    p = ArgumentParser(description=__doc__)
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
-    args = p.parse_args()
+    args = parse(PlotTrainingArgs)
     runs = {}
     for item in args.runs:
         label, _, path = item.rpartition("=")
