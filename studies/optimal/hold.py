@@ -10,6 +10,9 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
+
+from tyro.conf import Positional, Suppress, arg
 
 from hopnewton.tools.optimal.optimal_hop import (
     DEFAULT_OUT,
@@ -19,6 +22,7 @@ from hopnewton.tools.optimal.optimal_hop import (
     load_hop,
     policy_trace,
 )
+from hopnewton.util.cli import nargs
 from studies.optimal.shooting import FixedPointRun
 
 
@@ -26,7 +30,7 @@ from studies.optimal.shooting import FixedPointRun
 class HoldArgs:
     """What one ``python -m studies.optimal.hold`` call does."""
 
-    hop: Path
+    hop: Annotated[Positional[Path], arg(metavar="HOP")]
     """A hop JSON of ``scripts/optimal_hop.py`` (one command's, or a floor table's cell written out as it is)."""
     hops: int = 20
     """Hops in MuJoCo from the optimized (or the fixed point's) apex."""
@@ -44,7 +48,7 @@ class HoldArgs:
     """With --fixed-point: the foot's arrival phase at the fixed point (None: ``FixedPointConfig.phase``)."""
     apex_time: bool = False
     """With --fixed-point: ``StrideGains(apex_time=True)`` (the feed-forward before the touchdown from the apex)."""
-    roll_gains: tuple[float, ...] | None = None
+    roll_gains: Annotated[tuple[float, ...] | None, nargs(float, 3, "ROLL RATE LEAN")] = None
     """With --fixed-point: the hops' roll loop (roll, roll_rate, roll_lean of ``StrideGains``; None: FP_GAINS')."""
     policy: str | None = None
     """A checkpoint (or run folder) whose rollout at the hop's command is drawn beside it."""
@@ -53,37 +57,18 @@ class HoldArgs:
     overwrite: bool = False
     """Write into a non-empty --out."""
     device: str = "cpu"
-    argv: tuple[str, ...] | None = None
+    """Warp device."""
+    argv: Suppress[tuple[str, ...] | None] = None
     """The command line (None: sys.argv), recorded as the command that made the record."""
 
 
 def parse_args(argv: list[str] | None = None) -> HoldArgs:
-    """The command line as ``HoldArgs``: its defaults are the dataclass's; the parser fills what was given."""
-    import argparse
+    """The command line as ``HoldArgs`` (its fields are the flags, their docstrings the help), checked."""
+    from hopnewton.util.cli import parse
 
-    from hopnewton.util.cli import ArgumentParser
-
-    d = HoldArgs
-    p = ArgumentParser(
-        prog="python -m studies.optimal.hold",
-        description="An optimized hop held in MuJoCo under feedback, apex to apex.",
-        argument_default=argparse.SUPPRESS,
-    )
-    p.add_argument("hop", type=Path, help="a hop JSON of scripts/optimal_hop.py")
-    p.add_argument("--hops", type=int, help=f"hops in MuJoCo (default {d.hops})")
-    p.add_argument("--fixed-point", action="store_true", help="around MuJoCo's own fixed point (LQR)")
-    p.add_argument("--plan", action="store_true", help="with --fixed-point: each hop's inputs solved in MuJoCo")
-    p.add_argument("--fp-descent", type=float, help="with --fixed-point: the descent input's start [units]")
-    p.add_argument("--fp-phase", type=float, help="with --fixed-point: the arrival phase at the fixed point (0-1)")
-    p.add_argument("--apex-time", action="store_true", help="with --fixed-point: the feed-forward from the apex")
-    roll_help = "with --fixed-point: the hops' roll loop"
-    p.add_argument("--roll-gains", type=float, nargs=3, metavar=("ROLL", "RATE", "LEAN"), help=roll_help)
-    p.add_argument("--policy", help="checkpoint or run folder to draw beside the hop")
-    p.add_argument("--out", type=Path, help="output folder (default: a new out/optimal/<time>/)")
-    p.add_argument("--overwrite", action="store_true", help="write into a non-empty --out")
-    p.add_argument("--device", help=f"Warp device (default {d.device})")
-    given = {k: tuple(v) if isinstance(v, list) else v for k, v in vars(p.parse_args(argv)).items()}
-    args = HoldArgs(**given, argv=None if argv is None else tuple(argv))
+    description = "An optimized hop held in MuJoCo under feedback, apex to apex."
+    args = parse(HoldArgs, argv, prog="python -m studies.optimal.hold", description=description)
+    args.argv = None if argv is None else tuple(argv)
     check_args(args)
     return args
 
