@@ -10,7 +10,6 @@ tyro's box. Field names are the flags (``num_envs``: ``--num-envs``); ``tyro.con
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import re
@@ -19,13 +18,6 @@ from collections.abc import Callable, Sequence
 from typing import Any, NoReturn, TypeVar
 
 T = TypeVar("T")
-
-
-class ArgumentParser(argparse.ArgumentParser):
-    """argparse's parser whose usage errors are one line too: ``error: <message> (see <prog> --help)``, exit 2."""
-
-    def error(self, message: str):
-        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
 class UsageError(Exception):
