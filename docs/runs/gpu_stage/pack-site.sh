@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Packs the GPU host's Python packages as one unpacked site folder in xz parts small enough to travel beside the
 # tree (148 MB against 216 MB of wheels: 4 parts of 36 MiB instead of 7 of 34 MiB). Run from the repo root after
-# ../shared/gpu/pack-wheels.sh has filled DEST (default .gpuwheels) with its wheel parts:
+# ../shared/gpu/pack-wheels.sh has filled DEST (default .gpuwheels) with its wheel parts, the command lines' parser
+# among them (pack-wheels.sh's list lacks it: ../shared/gpu/pack-wheels.sh .gpuwheels tyro==1.0.17
+# docstring-parser==0.18.0 typeguard==4.7.0, pure-Python wheels; typing-extensions is on the host with torch):
 #
 #   bash docs/runs/gpu_stage/pack-site.sh [DEST] [PART_MIB]
 #
