@@ -14,6 +14,7 @@ import dataclasses
 import os
 import re
 import sys
+import typing
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn, TypeVar
 
@@ -144,7 +145,9 @@ def _message(event) -> str:
     if isinstance(event, e.MutexConflict):
         return f"argument {event.second_token}: not allowed with argument {event.first_token}"
     if isinstance(event, e.InvalidChoice):
-        allowed = ", ".join(repr(c) for c in event.choices if c != "None")
+        allowed = ", ".join(
+            repr(c) for c in _choices(event.argument.field.type_stripped) or event.choices if c != "None"
+        )
         return f"argument {event.argument.display_name()}: invalid choice: {event.value!r} (choose from {allowed})"
     if isinstance(event, e.BadValue):
         n = event.argument.lowered.nargs
@@ -155,6 +158,14 @@ def _message(event) -> str:
         text = _value_message(event.message)
         return f"argument {event.argument.display_name()}: {text}" if event.argument is not None else text
     return type(event).__name__  # an event of a newer tyro: its name at least
+
+
+def _choices(annotation) -> list[str]:
+    """The values of the ``Literal`` in ``annotation`` (through ``X | None``), in their order (tyro's event holds
+    them in a set's)."""
+    if typing.get_origin(annotation) is typing.Literal:
+        return [str(v) for v in typing.get_args(annotation)]
+    return [c for arg in typing.get_args(annotation) for c in _choices(arg)]
 
 
 def _value_message(message: str) -> str:
