@@ -5,7 +5,8 @@ with tyro, ``--help`` shows the docstrings, and a usage error is one line, ``err
 on stderr with exit status 2, in argparse's words (``argument --num-envs: invalid int value: '1e9'``) instead of
 tyro's box. Field names are the flags (``num_envs``: ``--num-envs``); ``tyro.conf.arg(name=...)`` renames one
 (``duration_s``: ``--duration``); a bool is a single flag that flips its default (``--overwrite``, ``--no-figures``);
-:func:`nargs` makes a field take several values.
+:func:`nargs` makes a field take several values. Unlike argparse, tyro takes no abbreviated flags (``--num-e``),
+and a docstring's line breaks stay in ``--help``.
 """
 
 from __future__ import annotations
@@ -48,8 +49,8 @@ def parse(
     """``argv`` (None: ``sys.argv[1:]``) as a ``cls``, by tyro; a usage error is one line and ``SystemExit(2)``.
 
     ``description`` heads ``--help`` (default: ``cls``'s docstring); ``default`` is an instance whose values are the
-    defaults. ``rest_into`` names a positional tuple field that also takes the bare tokens found between or after
-    the options (argparse's ``parse_intermixed_args``: ``train.py a=1 --seed 2 b=3``)."""
+    defaults. ``rest_into`` names a positional list or tuple field that also takes the bare tokens found between or
+    after the options (argparse's ``parse_intermixed_args``: ``train.py a=1 --seed 2 b=3``)."""
     import tyro
     from tyro import _errors  # tyro's parse-error hook (private: pyproject pins tyro's version)
 
