@@ -1,2 +1,2 @@
-"""Plumbing with no physics: the one-line CLI errors, output paths, size limits, numeric field checks, config trees
-(``key=value`` overrides, the config.json round trip)."""
+"""Plumbing with no physics: the command lines (a dataclass each, read by tyro) and their one-line errors, output
+paths, size limits, numeric field checks, config trees (``key=value`` overrides, the config.json round trip)."""
