@@ -11,24 +11,32 @@ weights (same layer shapes). The checks: :func:`hopnewton.rl.checkpoints.load_ru
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
-from hopnewton.util.cli import ArgumentParser
+from tyro.conf import Positional, arg
+
+
+@dataclass
+class ExportPolicyArgs:
+    """Export a training checkpoint as TorchScript + ONNX (observation -> throttle)."""
+
+    checkpoint: Annotated[Positional[Path], arg(metavar="CHECKPOINT")]
+    """RUN/model_N.pt (its folder holds the run's config.json)."""
+    out_dir: Annotated[Positional[Path | None], arg(metavar="OUT_DIR")] = None
+    """Output folder (default: exported_<stem>/ beside the checkpoint)."""
+    overwrite: bool = False
+    """Write into OUT_DIR even if it is not empty."""
 
 
 def main(argv: list[str] | None = None) -> int:
     from hopnewton.physics.asset import AssetError
     from hopnewton.rl.checkpoints import TrainError
-    from hopnewton.util.cli import run_cli
+    from hopnewton.util.cli import parse, run_cli
     from hopnewton.util.outputs import OutputError
 
-    p = ArgumentParser(description="Export a training checkpoint as TorchScript + ONNX (observation -> throttle).")
-    p.add_argument("checkpoint", type=Path, help="RUN/model_N.pt (its folder holds the run's config.json)")
-    p.add_argument(
-        "out_dir", type=Path, nargs="?", help="output folder (default: exported_<stem>/ beside the checkpoint)"
-    )
-    p.add_argument("--overwrite", action="store_true", help="write into OUT_DIR even if it is not empty")
-    a = p.parse_args(argv)
+    a = parse(ExportPolicyArgs, argv)
 
     def body():
         from hopnewton.rl.export import export_checkpoint
