@@ -13,14 +13,16 @@ def ablation_base() -> EnvConfig:
 
 
 def env_config() -> EnvConfig:
-    """The recipe (docs/TRAINING.md; recipe sweeps s2 and s4, docs/runs/recipe_sweep/): the command curriculum from
-    0.5 m/s in steps of 0.5 m/s, promoted only while the top band tracks and hops, a velocity kernel of width 0.35 m/s
-    and a waste weight of 1.0 per W (s2's r4_curfast_w1, 14 of 15 grid cells at 1,185 iterations)."""
+    """The recipe (docs/TRAINING.md; recipe sweeps s2, s4 and s6, docs/runs/recipe_sweep/): the command curriculum
+    from 0.5 m/s in steps of 0.5 m/s, promoted while the top band hops and tracks within 0.2 m/s, a velocity kernel of
+    width 0.35 m/s and a waste weight of 1.0 per W (s6's r10_bias02: 11.5 of 15 grid cells over two seeds, against
+    10.3 over three for the same recipe promoted within 0.1 m/s)."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
     cfg.curriculum.start_vx = 0.5
     cfg.curriculum.step_vx = 0.5
     cfg.reward.sigma_v = 0.35
+    cfg.curriculum.max_vx_bias = 0.2
     cfg.reward.w_waste = 1.0
     return cfg
 

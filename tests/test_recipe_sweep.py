@@ -92,11 +92,13 @@ def test_s4_candidates_are_their_sources_with_a_1200_iteration_budget(name, sour
     assert c.budget() == dataclasses.replace(src.budget(), max_iterations=1200)
 
 
-def test_the_default_is_r4_with_a_1200_iteration_budget():
+def test_the_default_is_r4_with_a_1200_iteration_budget_promoted_within_0_2():
     """r4_curfast_w1 met 14 of 15 grid cells at 1,185 iterations (docs/runs/recipe_sweep/s2/README.md), the most of
-    any candidate: tasks/hop_forward.py is s4's r4_1200, that recipe trained from scratch for 1,200 iterations."""
+    any candidate: tasks/hop_forward.py is s4's r4_1200, that recipe trained from scratch for 1,200 iterations, with
+    s6's one change (the curriculum promotes within 0.2 m/s, not 0.1)."""
     chosen = _load(SWEEP / "s4" / "candidates" / "r4_1200.py")
-    assert to_jsonable(chosen.env_config()) == to_jsonable(hop_forward.env_config())
+    default = hop_forward.env_config()
+    assert _changed(default, chosen.env_config()) == {"curriculum.max_vx_bias": 0.2}
     assert chosen.budget() == hop_forward.budget()
 
 
@@ -145,9 +147,19 @@ def test_s6_candidates_are_the_default_with_one_change(name, change):
     c = _load(SWEEP / "s6" / "candidates" / f"{name}.py")
     cfg = c.env_config()
     cfg.validate()
-    assert _changed(cfg, hop_forward.env_config()) == change
+    base = hop_forward.env_config()
+    base.curriculum.max_vx_bias = 0.1  # the default that s6 ran against (s4's r4_1200): its winner r10 is today's
+    assert _changed(cfg, base) == change
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
     assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
     sweep = load_sweep(SWEEP / "s6" / "sweep.toml")
     assert sweep.seeds == (0, 1)
     assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+
+
+def test_s6_winner_is_the_default():
+    """s6's r10_bias02 won (docs/runs/recipe_sweep/s6/README.md) and became tasks/hop_forward.py: the committed model
+    is its seed 0 (tests/test_models.py checks the config)."""
+    c = _load(SWEEP / "s6" / "candidates" / "r10_bias02.py")
+    assert to_jsonable(c.env_config()) == to_jsonable(hop_forward.env_config())
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()

@@ -49,12 +49,33 @@ def test_quick_writes_results_page_figures_and_one_archive(quick_run):
         (["--tasks", "hop_sideways"], "unknown task"),
         (["--time-limit-s", "nan"], "positive finite"),
         (["--report-only"], "needs --out"),
+        (["--evaluate-models", "--report-only", "--out", "x"], "give one of them"),
     ],
 )
 def test_bad_input_is_one_line(argv, message, capsys, tmp_path):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_evaluate_models_stages_each_committed_model_as_a_finished_training(tmp_path):
+    from hopnewton import MODELS_DIR
+    from hopnewton.rl.checkpoints import final_checkpoint, latest
+    from hopnewton.tools.reproduce.run import stage_committed
+    from hopnewton.tools.reproduce.tables import Run
+
+    stage_committed("hop_forward", tmp_path)
+    run = Run(tmp_path, "hop_forward")
+    record = json.loads((MODELS_DIR / "hop_forward" / "record.json").read_text())
+    # the worker skips the training and evaluates the committed checkpoint; the report reads the model's own record
+    assert run.status["stage"] == "evaluate" and run.status["evaluations"] == {}
+    assert final_checkpoint(run.run_dir).name == latest(MODELS_DIR / "hop_forward").name
+    assert run.record == record and run.status["iterations"] == [record["iterations"], record["max_iterations"]]
+    # --continue: a worker's status (here one that has evaluated) is kept, not staged again
+    run.status["evaluations"] = {"headline": {"rc": 0}}
+    (tmp_path / "tasks" / "hop_forward" / "status.json").write_text(json.dumps(run.status))
+    stage_committed("hop_forward", tmp_path)
+    assert Run(tmp_path, "hop_forward").status["evaluations"] == {"headline": {"rc": 0}}
 
 
 def test_existing_output_is_refused(tmp_path):

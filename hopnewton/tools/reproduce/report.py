@@ -177,15 +177,26 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
         "",
         "Everything on this page was made by "
         + (" then ".join(f"`{c}`" for c in commands) if commands else "`python scripts/reproduce.py --update-repo`")
-        + ": it trains the five tasks side by side on one device, each with `python scripts/train.py --task TASK`",
-        "and the task's defaults (the exact command of each is in the table below: only the log root and the",
-        "reproduce run's time guard are added), evaluates each policy with `scripts/evaluate.py` (randomization off,",
-        "the first 30 % of each rollout discarded as in the paper, mean and 95 % CI over envs: Student t over the",
-        "envs of a run), and writes this page, its figures and `models/<task>/`."
         + (
-            f" This run: {next((r.record['device_name'] for r in runs.values() if r.record), rep.get('device', '?'))}"
-            f" ({rep.get('device', '?')}), {rep.get('wall_clock_s', 0):.0f} s in all"
-            f"{' (--quick: toy sizes, not results)' if rep.get('quick') else ''}."
+            ": it evaluates the committed `models/<task>/`, each trained by `python scripts/train.py --task TASK`"
+            " with the task's defaults (the exact command of each, from its record.json, is in the table below: only"
+            " call options such as the log root and a time guard are added), with `scripts/evaluate.py`"
+            if rep.get("evaluate_models")
+            else ": it trains the five tasks side by side on one device, each with `python scripts/train.py --task"
+            " TASK` and the task's defaults (the exact command of each is in the table below: only the log root and"
+            " the reproduce run's time guard are added), evaluates each policy with `scripts/evaluate.py`"
+        ),
+        "(randomization off, the first 30 % of each rollout discarded as in the paper, mean and 95 % CI over envs:",
+        "Student t over the envs of a run), and writes this page, its figures and `models/<task>/`."
+        + (
+            (
+                f" This run evaluated on {rep.get('device', '?')}, {rep.get('wall_clock_s', 0):.0f} s in all"
+                if rep.get("evaluate_models")
+                else f" This run: "
+                f"{next((r.record['device_name'] for r in runs.values() if r.record), rep.get('device', '?'))}"
+                f" ({rep.get('device', '?')}), {rep.get('wall_clock_s', 0):.0f} s in all"
+            )
+            + f"{' (--quick: toy sizes, not results)' if rep.get('quick') else ''}."
             if rep
             else ""
         ),

@@ -28,7 +28,7 @@ from typing import Annotated
 
 from tyro.conf import Suppress, arg
 
-from hopnewton import REPO_ROOT
+from hopnewton import MODELS_DIR, REPO_ROOT
 from hopnewton.eval.settings import EvalArgs
 from hopnewton.rl.checkpoints import final_checkpoint, latest
 from hopnewton.tools.reproduce.plan import FULL, QUICK, Size, eval_args, evaluations
@@ -163,6 +163,9 @@ class ReproduceArgs:
     """A guard passed to every training (not part of the recipe)."""
     report_only: bool = False
     """Redo the report from the finished workers in --out."""
+    evaluate_models: bool = False
+    """Train nothing: evaluate the committed models/<task>/ (each staged as its worker's finished training) and
+    report them."""
     resume: Annotated[bool, arg(name="continue")] = False
     """Finish a run in --out: keep its finished trainings and successful evaluations, do what is missing (a training
     stopped by --time-limit-s continues from its last checkpoint; one that was killed starts again)."""
@@ -185,6 +188,11 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
         )
     if a.time_limit_s is not None and not (a.time_limit_s > 0 and a.time_limit_s < float("inf")):
         raise ReproduceError(f"--time-limit-s must be a positive finite number, got {a.time_limit_s}")
+    if a.evaluate_models and a.report_only:
+        raise ReproduceError("--evaluate-models evaluates, --report-only does not: give one of them")
+    missing = [t for t in a.tasks if a.evaluate_models and latest(MODELS_DIR / t) is None]
+    if missing:
+        raise ReproduceError(f"--evaluate-models: no checkpoint in models/{missing[0]}/ (train it first)")
     if (a.report_only or a.resume) and a.out is None:
         raise ReproduceError(f"{'--report-only' if a.report_only else '--continue'} needs --out (the run's directory)")
     out = a.out or REPO_ROOT / "out" / "reproduce" / time.strftime("%Y-%m-%d_%H-%M-%S")
@@ -195,6 +203,25 @@ def parse_args(argv: list[str] | None = None) -> ReproduceArgs:
     a.out, a.device = out, a.device or ("cpu" if a.quick else None)
     a.argv = tuple(sys.argv[1:] if argv is None else argv)
     return a
+
+
+def stage_committed(task: str, out: Path) -> None:
+    """``models/<task>/`` as the finished training of ``task``'s worker in ``out`` (``--evaluate-models``): a copy
+    under ``out/logs/<task>/committed/`` and a status that sends the worker straight to its evaluations. A worker
+    that has a status already (``--continue``) keeps it."""
+    from hopnewton.tools.reproduce.tables import read_json
+
+    status_path = out / "tasks" / task / "status.json"
+    if status_path.is_file():
+        return
+    run_dir = out / "logs" / task / "committed"
+    shutil.copytree(MODELS_DIR / task, run_dir)
+    record = read_json(run_dir / "record.json") or {}
+    status = {"task": task, "stage": "evaluate", "evaluations": {}, "run_dir": str(run_dir.relative_to(out))}
+    status["iterations"] = [record.get("iterations"), record.get("max_iterations")]
+    status["train_s"] = record.get("wall_clock_s")
+    status_path.parent.mkdir(parents=True, exist_ok=True)
+    status_path.write_text(json.dumps(status, indent=2))
 
 
 def run_workers(args: ReproduceArgs, device: str) -> dict[str, int]:
@@ -252,11 +279,14 @@ def reproduce(args: ReproduceArgs) -> Path:
             args.out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ReproduceError(f"cannot make {args.out}: {exc.strerror or exc}") from None
+        if args.evaluate_models:
+            for task in args.tasks:
+                stage_committed(task, args.out)
         print(f"[reproduce] {len(args.tasks)} tasks side by side on {device} -> {args.out}", flush=True)
         codes = run_workers(args, device)
         earlier = read_json(args.out / "reproduce.json") or {}
         runs = [*earlier.get("runs", []), {"argv": args.argv, "wall_clock_s": round(time.time() - t0, 1)}]
-        record = {"device": device, "quick": args.quick, "runs": runs}
+        record = {"device": device, "quick": args.quick, "runs": runs, "evaluate_models": args.evaluate_models}
         record["wall_clock_s"] = round(sum(r["wall_clock_s"] for r in runs), 1)
         (args.out / "reproduce.json").write_text(json.dumps(record, indent=2))
         failed = [t for t, c in codes.items() if c != 0]
