@@ -163,3 +163,16 @@ def test_s6_winner_is_the_default():
     c = _load(SWEEP / "s6" / "candidates" / "r10_bias02.py")
     assert to_jsonable(c.env_config()) == to_jsonable(hop_forward.env_config())
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+
+
+def test_s8_candidate_is_the_default_with_one_change():
+    """s8 (docs/runs/recipe_sweep/s8/) doubles the tracking weight of today's default, with two seeds."""
+    from hopnewton.tools.sweep import load_sweep
+
+    c = _load(SWEEP / "s8" / "candidates" / "r11_vel6.py")
+    cfg = c.env_config()
+    cfg.validate()
+    assert _changed(cfg, hop_forward.env_config()) == {"reward.w_vel_track": 6.0}
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+    sweep = load_sweep(SWEEP / "s8" / "sweep.toml")
+    assert {(x.name, x.seed) for x in sweep.candidates} == {("r11_vel6_s0", 0), ("r11_vel6_s1", 1)}
