@@ -117,9 +117,3 @@ def test_body_frame_velocities_and_goal_columns():
     np.testing.assert_array_equal(ref[:, COLS["contact"]][:, 0], [0.0, 1.0, 1.0])
     np.testing.assert_allclose(ref[:, COLS["v_x_cmd"]][:, 0], [1.5, 0.0, 2.0], **HAND_TOL)
     np.testing.assert_allclose(ref[:, COLS["z_tgt"]][:, 0], [0.4, 0.3, 0.5], **HAND_TOL)
-
-
-def test_quat_to_matrix_is_a_rotation():
-    rot = observations.quat_to_matrix_np(random_quats(np.random.default_rng(3), 32))
-    np.testing.assert_allclose(rot @ np.swapaxes(rot, -1, -2), np.broadcast_to(np.eye(3), rot.shape), atol=1e-12)
-    np.testing.assert_allclose(np.linalg.det(rot), 1.0, rtol=1e-12)

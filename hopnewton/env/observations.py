@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from hopnewton.physics.motor import NUM_ROTORS
+from hopnewton.physics.rotations import quat_to_matrix
 
 
 class ObsField(NamedTuple):
@@ -116,19 +117,6 @@ def compute_observations(
 # ----------------------------------------------------------------------------------- float64 NumPy reference
 
 
-def quat_to_matrix_np(quat_xyzw: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4) in x, y, z, w order (body-to-world), float64."""
-    x, y, z, w = np.moveaxis(np.asarray(quat_xyzw, dtype=np.float64), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def observations_np(
     pos_w: np.ndarray,
     quat_w: np.ndarray,
@@ -141,7 +129,7 @@ def observations_np(
 ) -> np.ndarray:
     """Float64 reference of ``observation_kernel``, filled field by field from ``OBS_LAYOUT``. Returns (N, 18)."""
     quat_w = np.asarray(quat_w, dtype=np.float64)
-    rot_t = np.swapaxes(quat_to_matrix_np(quat_w), -1, -2)  # world -> body
+    rot_t = np.swapaxes(quat_to_matrix(quat_w), -1, -2)  # world -> body
     fields = {
         "z": np.asarray(pos_w, np.float64)[:, 2:3],
         "quat_xyzw": np.where(quat_w[:, 3:4] < 0.0, -quat_w, quat_w),

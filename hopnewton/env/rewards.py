@@ -20,6 +20,7 @@ import warp as wp
 
 from hopnewton import G
 from hopnewton.physics.motor import NUM_ROTORS
+from hopnewton.physics.rotations import euler_zyx, quat_to_matrix
 from hopnewton.util.fields import check_numbers
 
 TERM_NAMES: tuple[str, ...] = (
@@ -406,9 +407,8 @@ def reward_terms_np(
     """
     f64 = [np.asarray(a, dtype=np.float64) for a in (pos_w, quat_w, lin_vel_w, ang_vel_w)]
     pos_w, quat_w, lin_vel_w, ang_vel_w = f64
-    qx, qy, qz, qw = quat_w[:, 0], quat_w[:, 1], quat_w[:, 2], quat_w[:, 3]
-    r_zz = 1.0 - 2.0 * (qx**2 + qy**2)  # R[2, 2] of a unit quaternion
-    psi = np.arctan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy**2 + qz**2))  # atan2(R[1, 0], R[0, 0])
+    r_zz = quat_to_matrix(quat_w)[:, 2, 2]
+    psi = euler_zyx(quat_w)[2]  # atan2(R[1, 0], R[0, 0])
     z, v_x, v_y, v_z = pos_w[:, 2], lin_vel_w[:, 0], lin_vel_w[:, 1], lin_vel_w[:, 2]
     z_tgt = np.asarray(z_tgt, dtype=np.float64)
 

@@ -29,6 +29,7 @@ import torch
 from hopnewton import G
 from hopnewton.env.observations import OBS_LAYOUT
 from hopnewton.physics.motor import MotorConfig
+from hopnewton.physics.rotations import quat_to_matrix_torch
 
 _COL = {f.name: f.columns for f in OBS_LAYOUT}
 
@@ -57,25 +58,6 @@ class HoverGains:
     """Attitude damping [1/s] (damping ratio 0.8)."""
     d_yaw: float = 5.0
     """Yaw-rate damping [1/s]; the heading itself is not held (the observation has no heading target)."""
-
-
-def quat_to_matrix(q_xyzw: torch.Tensor) -> torch.Tensor:
-    """(N, 4) unit quaternions x, y, z, w (body -> world) -> (N, 3, 3) rotation matrices."""
-    x, y, z, w = q_xyzw.unbind(-1)
-    return torch.stack(
-        [
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - z * w),
-            2 * (x * z + y * w),
-            2 * (x * y + z * w),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - x * w),
-            2 * (x * z - y * w),
-            2 * (y * z + x * w),
-            1 - 2 * (x * x + y * y),
-        ],
-        dim=-1,
-    ).reshape(*q_xyzw.shape[:-1], 3, 3)
 
 
 def mixer_matrix(rotor_pos_b: np.ndarray, rotor_spin: np.ndarray, yaw_torque_per_thrust_m: float) -> np.ndarray:
@@ -151,7 +133,7 @@ class HoverController:
         g = self.gains
         obs = obs.to(self.device, torch.float32)
         z = obs[:, _COL["z"]].squeeze(-1)
-        rot = quat_to_matrix(obs[:, _COL["quat_xyzw"]])
+        rot = quat_to_matrix_torch(obs[:, _COL["quat_xyzw"]])
         v_w = (rot @ obs[:, _COL["lin_vel_b"]].unsqueeze(-1)).squeeze(-1)
         w_b = obs[:, _COL["ang_vel_b"]]
         vx_cmd = obs[:, _COL["v_x_cmd"]].squeeze(-1)

@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from hopnewton.physics.motor import MotorConfig, motor_params, motor_substep_kernel
-from hopnewton.physics.rotations import euler_zyx
+from hopnewton.physics.rotations import euler_zyx, quat_to_matrix
 from hopnewton.physics.sim import HopperSim, SimConfig
 from hopnewton.tools.optimal.tape import CONTROL_MS, MOTOR_DT_S
 
@@ -242,5 +242,5 @@ class ApexHopper:
 
 def _fell(quat_xyzw: np.ndarray, z_m: float, max_tilt_rad: float = 1.0, min_height_m: float = 0.025) -> bool:
     """The env's failure terminations (EnvConfig.max_tilt_rad, min_body_height_m) at one state."""
-    r_zz = 1.0 - 2.0 * (float(quat_xyzw[0]) ** 2 + float(quat_xyzw[1]) ** 2)
+    r_zz = float(quat_to_matrix(quat_xyzw)[2, 2])
     return bool(r_zz < math.cos(max_tilt_rad) or z_m < min_height_m)

@@ -32,12 +32,6 @@ RESIDUAL_NAMES = (
 )
 
 
-@wp.func
-def pitch_of(q: wp.quat) -> float:
-    """theta_y of the intrinsic Z-Y-X Euler sequence [rad] (as :func:`hopnewton.physics.rotations.euler_zyx`)."""
-    return wp.asin(wp.clamp(2.0 * (q[3] * q[1] - q[2] * q[0]), -1.0, 1.0))
-
-
 @wp.kernel
 def init_state_kernel(
     params: wp.array[float],
@@ -177,7 +171,7 @@ def loss_kernel(
     r0 = joint_q[2] - z0_m
     r1 = joint_qd[2]
     r2 = joint_qd[0] - params[base + 2]
-    r3 = pitch_of(rot) - params[base + 0]
+    r3 = wp.quat_to_rpy(rot)[1] - params[base + 0]  # theta_y of euler_zyx (Warp's formula is the same)
     r4 = joint_qd[4] - params[base + 1]
     r5 = joint_q[7]
     r6 = joint_qd[6]

@@ -1,12 +1,12 @@
 """A grid cell's hop (the floor table, V Z) open loop in MuJoCo, apex to apex: the lateral state per apex."""
 
 import json
-import math
 import sys
 
 import numpy as np
 
 from hopnewton import FLOOR_TABLE
+from hopnewton.physics.rotations import euler_zyx
 from hopnewton.tools.optimal.apex_hops import ApexHopper
 from hopnewton.tools.optimal.floor_table import solution_from_record
 from hopnewton.tools.optimal.problem import throttles
@@ -21,9 +21,7 @@ h.reset(*apex_state(sol))
 u = throttles(sol.x, sol.n_ctrl, np.array([0, 1]))
 for k in range(8):
     q, qd, _ = h.state()
-    qx, qy, qz, qw = q[3:7]
-    roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-    yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    roll, _, yaw = euler_zyx(q[3:7])
     print(
         f"apex {k}: y {q[1]:+.2e} m, vy {qd[1]:+.2e}, roll {roll:+.2e} rad, roll rate {qd[3]:+.2e}, "
         f"yaw {yaw:+.2e}, yaw rate {qd[5]:+.2e}"
