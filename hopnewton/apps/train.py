@@ -9,7 +9,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from hopnewton.eval.settings import MIN_HOP_HZ, EvalArgs
+from hopnewton.eval.settings import DEFAULT_Z, MIN_HOP_HZ, EvalArgs
 from hopnewton.rl.checkpoints import TrainError, final_checkpoint
 from hopnewton.rl.train import train
 from hopnewton.rl.train_args import TrainArgs
@@ -36,7 +36,7 @@ def final_summary(log_dir: Path, task: str, env_cfg) -> dict:
     from hopnewton.eval.evaluate import evaluate
 
     vx = min(max(1.0, env_cfg.vx_cmd_range[0]), env_cfg.vx_cmd_range[1])
-    z = min(max(0.4, env_cfg.z_tgt_range[0]), env_cfg.z_tgt_range[1])
+    z = min(max(DEFAULT_Z, env_cfg.z_tgt_range[0]), env_cfg.z_tgt_range[1])
     ckpt = final_checkpoint(log_dir)
     out = log_dir / "final_eval"
     # the command at the precision the printed commands below carry (%g), as the evaluation always ran it

@@ -13,7 +13,7 @@ import numpy as np
 from tyro.conf import Suppress, arg
 
 from hopnewton import REPO_ROOT
-from hopnewton.eval.settings import GRID_HEIGHTS, GRID_SPEEDS
+from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, GRID_HEIGHTS, GRID_SPEEDS
 from hopnewton.tools.optimal.floor_table import (
     command_line,
     continuation,
@@ -37,9 +37,9 @@ class OptimalError(ValueError):
 class OptimalArgs:
     """What one ``scripts/optimal_hop.py`` call does."""
 
-    vx: float = 1.5
+    vx: float = DEFAULT_VX
     """Commanded mean forward speed [m/s]."""
-    z: float = 0.4
+    z: float = DEFAULT_Z
     """Apex height of the body COM [m]."""
     check: bool = False
     """Print the gradient check and the unpowered-drop comparison (hopnewton.tools.optimal.checks) and exit."""

@@ -9,9 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from hopnewton.eval.settings import DEFAULT_VX, DEFAULT_Z, EvalArgs
+from hopnewton.eval.settings import DEFAULT_STEP_TIME, DEFAULT_VX, DEFAULT_Z, EvalArgs
 
-HEADLINE = {"hop_in_place": (0.0, 0.4)}
+HEADLINE = {"hop_in_place": (0.0, DEFAULT_Z)}
 """(v_x,cmd, z_tgt) of each task's headline evaluation; every other task: the paper's 1.5 m/s and 0.4 m."""
 
 
@@ -26,7 +26,7 @@ ROBUSTNESS = {
 """Perturbations of the headline evaluation; the headline itself is the nominal e = 0 (a plastic foot)."""
 
 
-STEP = (0.5, 1.5, 3.0, 8.0)
+STEP = (0.5, DEFAULT_VX, DEFAULT_STEP_TIME, 8.0)
 """Command step of the paper's Fig. 3: v_x,cmd 0.5 -> 1.5 m/s at 3 s, an 8 s rollout."""
 
 
@@ -50,7 +50,7 @@ QUICK = Size(
     eval_envs=2,
     duration_s=1.0,
     trials=1,
-    step=(0.5, 1.5, 0.4, 1.0),
+    step=(*STEP[:2], 0.4, 1.0),
 )
 
 

@@ -14,7 +14,9 @@ import shutil
 from pathlib import Path
 
 from hopnewton import REPO_ROOT
+from hopnewton.eval.grid import APEX_TOL, FAST_SPEED, SETTLE_TOL, SETTLE_WINDOW_S, VX_TOL, VX_TOL_FAST
 from hopnewton.rl.checkpoints import latest
+from hopnewton.tools.reproduce.plan import PAPER_HEADLINE, STEP
 from hopnewton.tools.reproduce.tables import (
     Run,
     _ci,
@@ -216,7 +218,7 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
     if fwd:
         m = fwd.eval("headline")
         lines += [
-            "## Headline: v_x,cmd = 1.5 m/s, z_tgt = 0.4 m (the paper's Fig. 3-5)",
+            f"## Headline: v_x,cmd = {PAPER_HEADLINE[0]:g} m/s, z_tgt = {PAPER_HEADLINE[1]:g} m (the paper's Fig. 3-5)",
             "",
             f"`{_eval_cmd(fwd, 'headline')}`",
             "",
@@ -232,7 +234,8 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
             "## The command grid",
             "",
             f"`{_eval_cmd(fwd, 'grid')}` (one batched rollout, {_grid_size(fwd.eval('grid'))}).",
-            "Targets per cell: |v_x - cmd| <= 0.1 m/s (0.15 at 2 m/s), apex error <= 0.05 m, no falls.",
+            f"Targets per cell: |v_x - cmd| <= {VX_TOL:g} m/s ({VX_TOL_FAST:g} at {FAST_SPEED:g} m/s), apex error <= "
+            f"{APEX_TOL:g} m, no falls.",
             "",
             *grid_table(fwd.eval("grid")),
             "",
@@ -243,15 +246,17 @@ def write_report(out: Path, tasks: tuple[str, ...]) -> Path:
         lines += [
             "## A command step inside an episode (the paper's Fig. 3)",
             "",
-            f"`{_eval_cmd(fwd, 'step')}`: v_x,cmd 0.5 m/s until 3 s, then 1.5 m/s. Settle time:",
-            "the first time after the step from which the 0.5 s moving average of v_x stays within 0.1 m/s of 1.5.",
+            f"`{_eval_cmd(fwd, 'step')}`: v_x,cmd {STEP[0]:g} m/s until {STEP[2]:g} s, then {STEP[1]:g} m/s. "
+            "Settle time:",
+            f"the first time after the step from which the {SETTLE_WINDOW_S:g} s moving average of v_x stays within "
+            f"{SETTLE_TOL:g} m/s of {STEP[1]:g}.",
             "",
             f"Settle time: {_ci(step, 'settle_time_s') if step else '-'} s"
             + (f" ({sum(step['settled'])} of {len(step['settled'])} envs settle within the rollout)." if step else "."),
             "",
             "![step](figures/results/step.png)",
             "",
-            "## Tracking across speeds (the paper's Fig. 9), z_tgt = 0.4 m",
+            f"## Tracking across speeds (the paper's Fig. 9), z_tgt = {PAPER_HEADLINE[1]:g} m",
             "",
             f"`{_eval_cmd(fwd, 'sweep')}`",
             "",

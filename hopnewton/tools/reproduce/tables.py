@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hopnewton.eval.grid import APEX_TOL, VX_TOL
 from hopnewton.eval.settings import MIN_HOP_HZ
-from hopnewton.tools.reproduce.plan import FULL, PAPER_HEADLINE, ROBUSTNESS, evaluations, flags
+from hopnewton.tools.reproduce.plan import FULL, PAPER_HEADLINE, ROBUSTNESS, STEP, evaluations, flags
 
 PAPER = {"power_w": 3.32, "naive_power_w": 18.59, "no_eff_power_w": 12.7, "naive_reduction": 82, "no_eff_reduction": 73}
 
@@ -132,13 +132,14 @@ def training_table(runs: dict[str, Run]) -> list[str]:
 
 def headline_table(m: dict | None, paper_power: str = f"{PAPER['power_w']}") -> list[str]:
     p_flight, p_stance = _mean(m, "mean_power_flight_w"), _mean(m, "mean_power_stance_w")
+    vx_cmd, z_tgt = PAPER_HEADLINE
     return [
         "| | paper (MuJoCo + SB3) | hopnewton, mean [95 % CI over envs] |",
         "|---|---|---|",
         f"| mean electrical power [W] | {paper_power} | **{_ci(m, 'mean_power_w')}** |",
         f"| power in flight / in stance [W] | pulsed into stance (Fig. 5) | {_fmt(p_flight)} / {_fmt(p_stance)} |",
-        f"| forward velocity [m/s] (cmd 1.5) | converges to 1.5 (Fig. 3) | {_ci(m, 'vx_mean')} |",
-        f"| apex height [m] (target 0.4) | ~0.05 below the target | {_ci(m, 'apex_height_mean', 3)} |",
+        f"| forward velocity [m/s] (cmd {vx_cmd:g}) | converges to 1.5 (Fig. 3) | {_ci(m, 'vx_mean')} |",
+        f"| apex height [m] (target {z_tgt:g}) | ~0.05 below the target | {_ci(m, 'apex_height_mean', 3)} |",
         f"| apex error [m] | ~0.05 | {_ci(m, 'apex_height_error', 3)} |",
         f"| hop frequency [Hz] / stance fraction | - | {_ci(m, 'hop_frequency_hz')} / "
         f"{_fmt(_mean(m, 'stance_fraction'))} |",
@@ -259,7 +260,11 @@ def targets(runs: dict[str, Run]) -> list[str]:
         _fmt(vx),
         None if vx is None else abs(vx - vx_cmd) <= TARGETS["vx_tol"],
     )
-    add("headline apex error <= 0.05 m", _fmt(apex, 3, " m"), None if apex is None else apex <= TARGETS["apex_tol"])
+    add(
+        f"headline apex error <= {TARGETS['apex_tol']:g} m",
+        _fmt(apex, 3, " m"),
+        None if apex is None else apex <= TARGETS["apex_tol"],
+    )
     add("headline: no falls", _falls(m), None if m is None else _falls(m) == 0)
     pf, ps = _mean(m, "mean_power_flight_w"), _mean(m, "mean_power_stance_w")
     add(
@@ -274,7 +279,7 @@ def targets(runs: dict[str, Run]) -> list[str]:
     step = (fwd.eval("step") or {}).get("step") if fwd else None
     settle = _mean(step, "settle_time_s") if step else None
     add(
-        f"command step 0.5 -> 1.5 m/s settles within {TARGETS['settle_s']:g} s",
+        f"command step {STEP[0]:g} -> {STEP[1]:g} m/s settles within {TARGETS['settle_s']:g} s",
         f"{_fmt(settle, 2, ' s')} ({sum(step['settled'])} of {len(step['settled'])} envs settle)" if step else "-",
         None if not step else settle is not None and settle <= TARGETS["settle_s"],
     )
