@@ -74,6 +74,13 @@ def fig_optimal_hop(
     axes[0].legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time from the apex [s] (grey bands: stance in the replay)")
     axes[0].set_title(title.replace(": ", ":\n", 1), fontsize=8)
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> Path:
+    """Lay out, write (72 dpi, creating the folder) and close ``fig``; returns the path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -111,9 +118,4 @@ def fig_floor_grid(table: dict, path: Path) -> Path:
     ax.set_title("power floor over the command grid (open markers: not periodic, no floor)", fontsize=8)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=72)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
