@@ -165,14 +165,19 @@ def test_s6_winner_is_the_default():
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
 
 
-def test_s8_candidate_is_the_default_with_one_change():
-    """s8 (docs/runs/recipe_sweep/s8/) doubles the tracking weight of today's default, with two seeds."""
+@pytest.mark.parametrize(
+    ("sweep_dir", "name", "change"),
+    [("s8", "r11_vel6", {"reward.w_vel_track": 6.0}), ("s9", "r12_waste15", {"reward.w_waste": 1.5})],
+)
+def test_s8_s9_candidates_are_the_default_with_one_change(sweep_dir, name, change):
+    """s8 doubles the tracking weight of today's default, s9 raises its waste weight (docs/runs/recipe_sweep/s8/,
+    s9/): each a drop-in task file with one field changed and the default's budget, with two seeds."""
     from hopnewton.tools.sweep import load_sweep
 
-    c = _load(SWEEP / "s8" / "candidates" / "r11_vel6.py")
+    c = _load(SWEEP / sweep_dir / "candidates" / f"{name}.py")
     cfg = c.env_config()
     cfg.validate()
-    assert _changed(cfg, hop_forward.env_config()) == {"reward.w_vel_track": 6.0}
+    assert _changed(cfg, hop_forward.env_config()) == change
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
-    sweep = load_sweep(SWEEP / "s8" / "sweep.toml")
-    assert {(x.name, x.seed) for x in sweep.candidates} == {("r11_vel6_s0", 0), ("r11_vel6_s1", 1)}
+    sweep = load_sweep(SWEEP / sweep_dir / "sweep.toml")
+    assert {(x.name, x.seed) for x in sweep.candidates} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
