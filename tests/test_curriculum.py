@@ -160,3 +160,63 @@ def test_resume_restores_the_level_and_init_from_does_not(tmp_path):
     assert runner.env.curriculum.vx_cmd_max == pytest.approx(start)  # a weights-only start begins at the start
     runner.load(str(tmp_path / "level.pt"))
     assert runner.env.curriculum.vx_cmd_max == pytest.approx(1.25)
+
+
+def test_energy_curriculum_holds_the_waste_scale_until_the_top_then_ramps_it_to_one():
+    """Speed first, then efficiency: the factor on w_waste stays at ``waste_start_scale`` while the bound climbs, and
+    rises linearly to 1 over ``waste_ramp_steps`` control steps from the check that found the bound at the top."""
+    t = _tracker(waste_start_scale=0.4, waste_ramp_steps=40)
+    assert float(t.waste_scale[0]) == pytest.approx(0.4)
+    _feed(t, 4, vx_error=0.15)  # held at 0.25 m/s
+    assert float(t.waste_scale[0]) == pytest.approx(0.4) and t.top_steps == 0
+    while t.vx_cmd_max < 2.0:  # promoted every 4 steps: 0.25 -> 2.0 m/s
+        _feed(t, 4)
+        assert t.vx_cmd_max == 2.0 or float(t.waste_scale[0]) == pytest.approx(0.4)
+    seen = []
+    for _ in range(12):
+        _feed(t, 4)
+        seen.append(float(t.waste_scale[0]))
+    np.testing.assert_allclose(seen, np.minimum(1.0, 0.4 + 0.6 * np.arange(1, 13) * 4 / 40), rtol=1e-6)
+    t2 = _tracker(waste_start_scale=0.4, waste_ramp_steps=40)
+    t2.load_state_dict({"vx_cmd_max": 2.0, "promotions": 7, "top_steps": 20})  # a resume halfway up the ramp
+    assert float(t2.waste_scale[0]) == pytest.approx(0.7)
+    t2.load_state_dict({"vx_cmd_max": 2.0, "promotions": 7})  # a checkpoint saved before the energy curriculum
+    assert float(t2.waste_scale[0]) == pytest.approx(0.4)
+
+
+def test_energy_curriculum_ramp_starts_at_its_margin_below_the_top_and_is_off_by_default():
+    t = _tracker(waste_start_scale=0.0, waste_ramp_steps=8, waste_ramp_margin_vx=0.5)
+    while t.vx_cmd_max < 1.5:
+        assert float(t.waste_scale[0]) == 0.0
+        _feed(t, 4)
+    _feed(t, 4, vx_error=0.15)  # held at 1.5 m/s, within the margin: ramping
+    assert t.vx_cmd_max == pytest.approx(1.5) and float(t.waste_scale[0]) == pytest.approx(0.5)
+    plain = _tracker()  # waste_start_scale 1: no energy curriculum
+    _feed(plain, 40)
+    assert float(plain.waste_scale[0]) == 1.0
+    off = CurriculumTracker(CommandCurriculum(waste_start_scale=0.2), (0.0, 2.0), DT, 500, torch.zeros(1))
+    assert off.waste_scale_now() == 1.0  # the curriculum off (as in every evaluation): the full waste weight
+
+
+@pytest.mark.parametrize("bad", [{"waste_start_scale": 1.5}, {"waste_ramp_margin_vx": -0.1}, {"waste_ramp_steps": 0}])
+def test_bad_energy_curriculum_config(bad):
+    with pytest.raises(ValueError, match="curriculum.waste"):
+        EnvConfig(curriculum=CommandCurriculum(**bad))
+
+
+def test_env_reward_sees_the_waste_scale():
+    """The step is a captured graph: the factor must reach the reward kernel through the device array."""
+    from hopnewton.env.rewards import WASTE
+
+    cfg = EnvConfig(num_envs=8, seed=3, curriculum=CommandCurriculum(enabled=True, waste_start_scale=0.0))
+    cfg.randomization.enabled = False
+    env = HopEnv(cfg)
+    weights = torch.tensor(list(cfg.reward.weights().values()))
+    for scale in (0.0, 0.5, 1.0):
+        env.curriculum.waste_scale.fill_(scale)
+        _, reward, _, _ = env.step(torch.full((8, 4), 0.5))
+        terms = torch.as_tensor(env.terms.numpy())
+        w = weights.clone()
+        w[WASTE] *= scale
+        assert terms[:, WASTE].abs().min() > 0.1  # half throttle wastes power
+        torch.testing.assert_close(reward, terms @ w, rtol=1e-5, atol=1e-4)

@@ -181,3 +181,26 @@ def test_s8_s9_candidates_are_the_default_with_one_change(sweep_dir, name, chang
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
     sweep = load_sweep(SWEEP / sweep_dir / "sweep.toml")
     assert {(x.name, x.seed) for x in sweep.candidates} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+
+
+S10 = {
+    "r14_stride_mix": {"reward.w_vel_track": 1.0, "reward.w_vel_stride": 2.0},
+    "r15_stride": {"reward.w_vel_track": 0.0, "reward.w_vel_stride": 3.0},
+    "r16_energy": {"curriculum.waste_start_scale": 0.5, "curriculum.waste_ramp_margin_vx": 0.5},
+}
+
+
+@pytest.mark.parametrize(("name", "change"), S10.items(), ids=list(S10))
+def test_s10_candidates_are_the_default_with_one_idea(name, change):
+    """s10 tries the stride-averaged tracking term (two splits of the tracking weight) and the energy curriculum on
+    today's default (docs/runs/recipe_sweep/s10/): each a drop-in task file, the default's budget, two seeds."""
+    from hopnewton.tools.sweep import load_sweep
+
+    c = _load(SWEEP / "s10" / "candidates" / f"{name}.py")
+    cfg = c.env_config()
+    cfg.validate()
+    assert _changed(cfg, hop_forward.env_config()) == change
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
+    sweep = load_sweep(SWEEP / "s10" / "sweep.toml")
+    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}

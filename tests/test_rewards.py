@@ -317,8 +317,9 @@ def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
     assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
     saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
     got = with_current_names(EnvConfig(), saved)
-    # w_eff under its new name; waste_by_tracking, added since, at the value such a run trained with
-    assert got["num_envs"] == 8 and got["reward"] == {"w_waste": 0.1, "waste_by_tracking": False}
+    # w_eff under its new name; waste_by_tracking and w_vel_err, added since, at the values such a run trained with
+    assert got["num_envs"] == 8
+    assert got["reward"] == {"w_waste": 0.1, "waste_by_tracking": False, "w_vel_err": 0.0}
     assert got["curriculum"]["enabled"] is False  # added since: what a config without it trained with
 
 
@@ -346,3 +347,46 @@ def test_a_config_saved_before_waste_by_tracking_trains_as_then():
     saved = to_jsonable(RewardConfig())
     del saved["waste_by_tracking"]
     assert from_jsonable(RewardConfig(), saved).waste_by_tracking is False
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_linear_speed_error_term(seed):
+    """``vel_err`` = -|v_x - v_x_cmd| (kernel and reference agree): slope 1 at any error, where the Gaussian kernel's
+    vanishes at the command; the default weight 0 leaves the reward unchanged."""
+    rng = np.random.default_rng(seed)
+    inputs = random_inputs(rng, 64)
+    terms, reward, _, _ = run_both(inputs, RewardConfig(w_vel_err=2.0))
+    err = np.abs(inputs["lin_vel_w"][:, 0] - inputs["v_x_cmd"])
+    np.testing.assert_allclose(terms[:, COL["vel_err"]], -err, rtol=RTOL32, atol=ATOL32)
+    _, plain, _, _ = run_both(inputs)
+    np.testing.assert_allclose(reward - plain, -2.0 * err, rtol=1e-4, atol=1e-4)
+    from hopnewton.util.config_tree import from_jsonable, to_jsonable
+
+    saved = to_jsonable(RewardConfig())
+    del saved["w_vel_err"]  # a run saved before the term existed trained without it
+    assert from_jsonable(RewardConfig(), saved).w_vel_err == 0.0
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.35, 1.0])
+def test_waste_scale_scales_only_the_waste_weight(scale):
+    """The energy curriculum's factor (a device array the captured step reads) multiplies w_waste in the reward;
+    the terms stay unweighted. Kernel and float64 reference agree."""
+    inputs = random_inputs(np.random.default_rng(5), 64)
+    cfg = RewardConfig(w_waste=1.0)
+    arrays_terms, _ = run_kernel(inputs, cfg)
+    f32 = as_float32(inputs)
+    dtypes = {"pos_w": wp.vec3, "quat_w": wp.quat, "lin_vel_w": wp.vec3, "ang_vel_w": wp.vec3}
+    dtypes.update(terminated=wp.int32, contact=wp.int32)
+    arrays = {k: wp.array(v, dtype=dtypes.get(k, wp.float32), device=DEVICE) for k, v in f32.items()}
+    terms = wp.zeros((64, NUM_TERMS), dtype=wp.float32, device=DEVICE)
+    reward = wp.zeros(64, dtype=wp.float32, device=DEVICE)
+    factor = wp.array([scale], dtype=wp.float32, device=DEVICE)
+    weights = rewards.reward_weights(cfg, F_MAX, G)
+    rewards.reward_terms(**arrays, weights=weights, terms_out=terms, reward_out=reward, waste_scale=factor)
+    np.testing.assert_array_equal(terms.numpy(), arrays_terms)
+    terms_ref, reward_ref = rewards.reward_terms_np(**f32, cfg=cfg, f_max_n=F_MAX, g=G, waste_scale=scale)
+    w = np.array(list(cfg.weights().values()))
+    w[COL["waste"]] *= scale
+    np.testing.assert_allclose(reward_ref, terms_ref @ w, rtol=1e-12)
+    mag = np.abs(terms_ref) @ np.abs(w)
+    assert np.all(np.abs(reward.numpy() - reward_ref) <= RTOL32 * mag + ATOL32)

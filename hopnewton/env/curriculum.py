@@ -13,6 +13,10 @@ of the envs commanded in the top band ``[vx_cmd_max - step_vx / 2, vx_cmd_max]``
 Without it, hop_forward learned to hop only at low commands and flew at the high ones (docs/TRAINING.md): flying
 reaches a high command sooner than a hop that has not yet learned to travel.
 
+The energy curriculum rides on it (speed first, then efficiency): with ``waste_start_scale`` below 1 the reward's
+waste weight is scaled by that factor until the bound comes within ``waste_ramp_margin_vx`` of the top of the
+command range, then ramped linearly to the full weight over ``waste_ramp_steps`` control steps.
+
 The bound lives in a one-element device array that the reset and resample kernels read (so the captured step graph
 sees every change); the tracker accumulates its statistics on the device and decides every ``check_every_steps``
 steps, with one host sync.
@@ -30,7 +34,7 @@ from hopnewton.util.fields import check_numbers
 class CommandCurriculum:
     """When and how far to widen the forward-speed command range (``EnvConfig.curriculum``)."""
 
-    ADDED_FIELDS: ClassVar[dict[str, object]] = {"min_hop_hz": 0.0}
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {"min_hop_hz": 0.0, "waste_start_scale": 1.0}
     """{field: the value that trains as before the field existed}: a saved config without the field has it."""
 
     enabled: bool = False
@@ -66,9 +70,24 @@ class CommandCurriculum:
     not learned to stay up falls within 1-3 s, 0.3-1 per env-second; the committed hop_in_place policy falls about
     0.006 times per env-second in training, under the contact and mass randomization)."""
 
+    waste_start_scale: float = 1.0
+    """The energy curriculum: the waste weight is scaled by this in [0, 1] until the bound nears the top of the range
+    (1: no energy curriculum, the default). Speed first, then efficiency: the waste term cannot pay for running slow
+    while the policy learns to track the commands (an option beyond the paper, docs/TRAINING.md)."""
+    waste_ramp_margin_vx: float = 0.0
+    """The ramp starts once the bound is within this of the top of ``vx_cmd_range`` [m/s] (0: at the top)."""
+    waste_ramp_steps: int = 4800
+    """Control steps of the linear ramp from ``waste_start_scale`` to 1 (4800: 200 iterations of 24 steps)."""
+
     def validate(self) -> None:
-        check_numbers(self, positive=("step_vx", "min_samples", "check_every_steps"), prefix="curriculum")
-        for name in ("min_samples", "check_every_steps"):
+        check_numbers(
+            self, positive=("step_vx", "min_samples", "check_every_steps", "waste_ramp_steps"), prefix="curriculum"
+        )
+        if not 0.0 <= self.waste_start_scale <= 1.0:
+            raise ValueError(f"curriculum.waste_start_scale must be in [0, 1], got {self.waste_start_scale!r}")
+        if self.waste_ramp_margin_vx < 0.0:
+            raise ValueError(f"curriculum.waste_ramp_margin_vx must be >= 0, got {self.waste_ramp_margin_vx!r}")
+        for name in ("min_samples", "check_every_steps", "waste_ramp_steps"):
             if isinstance(getattr(self, name), bool) or int(getattr(self, name)) != getattr(self, name):
                 raise ValueError(f"curriculum.{name} must be an integer, got {getattr(self, name)!r}")
 
@@ -83,10 +102,13 @@ class CurriculumTracker:
     """Device-side statistics of the top band and the promotion decision (torch; the env calls :meth:`update`
     after every step).
 
-    ``bound`` is a one-element float32 torch view of the device array the env's kernels read.
+    ``bound`` and ``waste_scale`` are one-element float32 torch views of the device arrays the env's kernels read
+    (the command bound and the energy curriculum's factor on the waste weight).
     """
 
-    def __init__(self, cfg: CommandCurriculum, vx_range, control_dt: float, resample_steps: int, bound):
+    def __init__(
+        self, cfg: CommandCurriculum, vx_range, control_dt: float, resample_steps: int, bound, waste_scale=None
+    ):
         import torch
 
         self.cfg = cfg
@@ -97,6 +119,9 @@ class CurriculumTracker:
         self.settle_steps = int(round(cfg.settle_s / control_dt))
         self.bound = bound
         self.bound.fill_(initial_bound(cfg, vx_range))
+        self.waste_scale = torch.ones_like(bound) if waste_scale is None else waste_scale
+        self.top_steps = 0  # control steps since the bound came within waste_ramp_margin_vx of the top
+        self._set_waste_scale()
         # settled top-band steps, their summed |v_x error| and v_x error, their steps in contact; all env-steps and
         # their failures
         self._stats = torch.zeros(7, dtype=torch.float64, device=bound.device)
@@ -109,7 +134,7 @@ class CurriculumTracker:
 
     @property
     def vx_cmd_max(self) -> float:
-        return float(self.bound[0])
+        return float(self.bound[0])  # host sync
 
     def update(self, v_x, v_x_cmd, contact, terminated, done, episode_length) -> None:
         """Add one step: tensors (N,) on the env's device, read after the step (resets and resampling done)."""
@@ -133,7 +158,22 @@ class CurriculumTracker:
         self._prev_contact = down & ~done  # a reset env starts in flight
         self._steps += 1
         if self._steps % self.cfg.check_every_steps == 0:
+            near_top = self.vx_cmd_max >= self.hi - self.cfg.waste_ramp_margin_vx - 1e-6  # the one host sync
             self._decide()
+            if near_top:  # the steps since the last check ran at this bound
+                self.top_steps += self.cfg.check_every_steps
+                self._set_waste_scale()
+
+    def waste_scale_now(self) -> float:
+        """The factor on the waste weight: ``waste_start_scale`` ramped to 1 over ``waste_ramp_steps`` from the step
+        the bound came near the top (1 when the curriculum is off, as in evaluation)."""
+        if not self.active:
+            return 1.0
+        start = self.cfg.waste_start_scale
+        return start + (1.0 - start) * min(1.0, self.top_steps / self.cfg.waste_ramp_steps)
+
+    def _set_waste_scale(self) -> None:
+        self.waste_scale.fill_(self.waste_scale_now())
 
     def _decide(self) -> None:
         samples, err, bias, contact, env_steps, falls, touchdowns = (float(v) for v in self._stats.cpu())
@@ -160,11 +200,13 @@ class CurriculumTracker:
             self.promotions += 1
 
     def state_dict(self) -> dict:
-        return {"vx_cmd_max": self.vx_cmd_max, "promotions": self.promotions}
+        return {"vx_cmd_max": self.vx_cmd_max, "promotions": self.promotions, "top_steps": self.top_steps}
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from a saved level (``--resume``); the statistics start empty."""
         if self.active:
             self.bound.fill_(min(max(float(state["vx_cmd_max"]), self.lo), self.hi))
             self.promotions = int(state.get("promotions", 0))
+            self.top_steps = int(state.get("top_steps", 0))
+            self._set_waste_scale()
         self._stats.zero_()

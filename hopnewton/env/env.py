@@ -47,6 +47,7 @@ from hopnewton.env.randomize import (
     startup_draws,
 )
 from hopnewton.env.rewards import NUM_TERMS, TERM_NAMES, reward_terms_kernel, reward_weights
+from hopnewton.env.stride import stride_track_kernel
 from hopnewton.physics.graph import CapturedStep
 from hopnewton.physics.motor import motor_params, motor_substep_kernel, sanitize_throttle_kernel
 from hopnewton.physics.sim import HopperSim
@@ -78,6 +79,7 @@ class HopEnv:
         self._motor = motor_params(cfg.motor)
         self._alpha = 1.0 - math.exp(-cfg.sim.physics_dt_s / cfg.motor.tau_s)
         asset = self.sim.asset
+        self._stride_steps = float(max(1, round(cfg.reward.stride_max_s / self.control_dt)))
         self._weights = reward_weights(cfg.reward, cfg.motor.f_max_n, G, asset.leg_stiffness_n_m, asset.total_mass_kg)
 
         def zeros(shape, dtype=float):
@@ -103,6 +105,8 @@ class HopEnv:
         self.v_x_cmd = zeros(n)
         self.z_tgt = zeros(n)
         self.terms = zeros((n, NUM_TERMS))
+        self.stride_window = zeros(n, wp.vec2)  # the open stride (sum of v_x - v_x_cmd, steps): env/stride.py
+        self.vel_stride = zeros(n)
         self.reward = zeros(n)
         self.terminated = zeros(n, wp.int32)
         self.time_out = zeros(n, wp.int32)
@@ -119,9 +123,15 @@ class HopEnv:
         self.reset_qd = zeros((n, 7))
         self.counter = zeros(1, wp.int32)
         self.vx_cmd_max = zeros(1)  # the curriculum's bound on the sampled v_x_cmd (CurriculumTracker sets it)
+        self.waste_scale = wp.ones(1, dtype=float, device=dev)  # the energy curriculum's factor on w_waste (ditto)
         resample_steps = int(round(cfg.command_resample_s / self.control_dt)) if cfg.command_resample_s > 0 else 0
         self.curriculum = CurriculumTracker(
-            cfg.curriculum, cfg.vx_cmd_range, self.control_dt, resample_steps, wp.to_torch(self.vx_cmd_max)
+            cfg.curriculum,
+            cfg.vx_cmd_range,
+            self.control_dt,
+            resample_steps,
+            wp.to_torch(self.vx_cmd_max),
+            wp.to_torch(self.waste_scale),
         )
         self.obs = zeros((n, OBS_DIM))
         self.critic_extra = zeros((n, CRITIC_EXTRA_DIM))
@@ -254,6 +264,12 @@ class HopEnv:
             [self.episode_length, self.terminated, self.time_out, self.done, self.nonfinite, self.cause],
         )
         self._launch(
+            stride_track_kernel,
+            n,
+            [s.lin_vel_w, self.v_x_cmd, s.touchdown, self.done, self._stride_steps, cfg.reward.sigma_v],
+            [self.stride_window, self.vel_stride],
+        )
+        self._launch(
             reward_terms_kernel,
             n,
             [
@@ -272,6 +288,8 @@ class HopEnv:
                 s.contact,
                 s.leg_q,
                 self._weights,
+                self.waste_scale,
+                self.vel_stride,
             ],
             [self.terms, self.reward],
         )
@@ -375,6 +393,7 @@ class HopEnv:
         log["Health/nonfinite_actions"] = nonfinite.float() / entries
         log["Health/nonfinite_resets"] = self._nonfinite_t.sum().float()
         log["Curriculum/vx_cmd_max"] = self.curriculum.bound[0].clone()
+        log["Curriculum/waste_scale"] = self.curriculum.waste_scale[0].clone()
         for name, value in self.curriculum.judged.items():  # what its last decision saw
             log[f"Curriculum/top_band_{name}"] = torch.tensor(value)
         return log

@@ -29,6 +29,8 @@ TERM_NAMES: tuple[str, ...] = (
     "phase",  # ReLU(u_bar v_z) [m/s]; eq. (7), (10)
     "waste",  # -P_waste = -sum_i (P_elec_i - P_mech_i) [W]; the paper's efficiency cost, eq. (11)
     "vel_track",  # exp(-((v_x - v_x_cmd)^2 + v_y^2) / sigma_v^2): the commanded planar velocity (v_x_cmd, 0)
+    "vel_err",  # -|v_x - v_x_cmd| [m/s]: a linear tracking cost, whose slope does not vanish at the command
+    "vel_stride",  # n exp(-e_bar^2 / sigma_v^2) when a stride of n steps with mean v_x - v_x_cmd = e_bar ends, else 0
     "lat_vel",  # -v_y^2 [m^2/s^2]
     "heading",  # -psi^2 [rad^2], psi = yaw of the body x axis from world +x
     "yaw_rate",  # -omega_z^2 [rad^2/s^2], world z
@@ -38,6 +40,8 @@ TERM_NAMES: tuple[str, ...] = (
     "termination",  # -1 if terminated this step (not on timeouts), else 0
 )
 NUM_TERMS = len(TERM_NAMES)
+WASTE = wp.constant(TERM_NAMES.index("waste"))
+"""The waste term's column (the energy curriculum scales its weight)."""
 
 TermVec = wp.types.vector(length=NUM_TERMS, dtype=wp.float32)
 """One env's terms (or the weights), in ``TERM_NAMES`` order."""
@@ -49,7 +53,7 @@ class RewardConfig:
 
     RENAMED_FIELDS: ClassVar[dict[str, str]] = {"w_eff": "w_waste"}
     """{old name: new name} of renamed fields: a saved config (config.json) with an old name still loads."""
-    ADDED_FIELDS: ClassVar[dict[str, object]] = {"waste_by_tracking": False}
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {"waste_by_tracking": False, "w_vel_err": 0.0, "w_vel_stride": 0.0}
     """{field: the value that trains as before the field existed}: a saved config without the field had it."""
 
     w_manifold: float = 6.0
@@ -71,6 +75,23 @@ class RewardConfig:
     """Planar-velocity tracking weight (the paper uses such a term but gives no formula or weight). Half of
     w_manifold. At 6 with sigma_v = 0.35, hop_forward flew at 18.7 W after 24M env-steps; at 3 / 0.5 it still
     flies at most commands after 27.5M (docs/TRAINING.md): neither makes it hop at speed within the budget."""
+    w_vel_err: float = 0.0
+    """Weight of the linear speed-error cost -|v_x - v_x_cmd| [s/m] (off by default; an option beyond the paper for
+    the recipe search, docs/TRAINING.md). The Gaussian kernel's slope vanishes at the command, so any power saved
+    by running a little slow outweighs its loss; this term's slope is w_vel_err at every error, so it pays to close
+    the last 0.1 m/s whenever that costs less than w_vel_err per m/s in waste-weighted power."""
+    w_vel_stride: float = 0.0
+    """Weight of the stride-averaged tracking term (off by default; an option beyond the paper for the recipe search,
+    docs/TRAINING.md). A stride runs from one touchdown to the next (or ``stride_max_s`` without one); when it ends,
+    the term pays n exp(-e_bar^2 / sigma_v^2) for its n steps and their mean speed error e_bar, so over time it pays
+    what a per-step kernel of the mean error would. The per-step kernel ``vel_track`` is best where most steps are
+    on the command: the stance's dip in speed then pulls the mean 0.05-0.07 m/s below it (the committed
+    hop_forward at 1.5 and 2 m/s, docs/TRAINING.md); this term is best where the mean is on the command, which is
+    what evaluation judges. Like legged_gym's air-time reward it is paid at touchdown, right after the actions that
+    made the stride."""
+    stride_max_s: float = 1.0
+    """The longest stride [s]: a window with no touchdown closes after this long (a policy that flies or hovers is
+    judged on 1-s means)."""
     sigma_v: float = 0.5
     """Width of the velocity-tracking kernel [m/s]: the term is exp(-1) = 0.37 at 0.5 m/s error."""
     w_lat_vel: float = 1.0
@@ -107,7 +128,7 @@ class RewardConfig:
     dipping by the compression energy. The paper's eq. (5) has no spring term (False)."""
 
     def __post_init__(self) -> None:
-        check_numbers(self, positive=("lambda_e", "sigma_v"))
+        check_numbers(self, positive=("lambda_e", "sigma_v", "stride_max_s"))
 
     @classmethod
     def paper(cls) -> RewardConfig:
@@ -264,6 +285,8 @@ def reward_terms_kernel(
     contact: wp.array[wp.int32],
     leg_q: wp.array[wp.float32],
     weights: RewardWeights,
+    waste_scale: wp.array[wp.float32],
+    vel_stride: wp.array[wp.float32],
     terms_out: wp.array2d[wp.float32],
     reward_out: wp.array[wp.float32],
 ):
@@ -272,7 +295,9 @@ def reward_terms_kernel(
     thrust_mean_n, p_elec_mean_w, p_mech_mean_w (N, 4): control-step means of the motor substeps [N, W, W].
     throttle, throttle_prev (N, 4): this and the previous step's sanitized actions. terminated (N,): 1 on a
     failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate).
-    leg_q (N,): leg compression [m] (spring energy).
+    leg_q (N,): leg compression [m] (spring energy). waste_scale (1,): the energy curriculum's factor on w_waste
+    (hopnewton/env/curriculum.py; 1 without it); the terms are unweighted, so only the reward sees it.
+    vel_stride (N,): this step's stride term (``stride_track_kernel``).
     """
     env = wp.tid()
     z = pos_w[env][2]
@@ -309,6 +334,8 @@ def reward_terms_kernel(
         ),
         waste,
         track,
+        -wp.abs(v[0] - v_x_cmd[env]),
+        vel_stride[env],
         -v[1] * v[1],
         heading_term(quat_w[env]),
         -w_z * w_z,
@@ -319,7 +346,8 @@ def reward_terms_kernel(
     )
     for k in range(NUM_TERMS):
         terms_out[env, k] = t[k]
-    reward_out[env] = wp.dot(weights.w, t)
+    # the energy curriculum scales the waste weight by waste_scale[0]
+    reward_out[env] = wp.dot(weights.w, t) + (waste_scale[0] - 1.0) * weights.w[WASTE] * waste
 
 
 def reward_terms(
@@ -340,8 +368,14 @@ def reward_terms(
     weights: RewardWeights,
     terms_out: wp.array,
     reward_out: wp.array,
+    waste_scale: wp.array | None = None,
+    vel_stride: wp.array | None = None,
 ) -> None:
-    """Launch ``reward_terms_kernel`` over the N envs of ``pos_w``."""
+    """Launch ``reward_terms_kernel`` over the N envs of ``pos_w`` (``waste_scale`` None: 1; ``vel_stride`` None: 0)."""
+    if waste_scale is None:
+        waste_scale = wp.ones(1, dtype=wp.float32, device=pos_w.device)
+    if vel_stride is None:
+        vel_stride = wp.zeros(pos_w.shape[0], dtype=wp.float32, device=pos_w.device)
     wp.launch(
         reward_terms_kernel,
         dim=pos_w.shape[0],
@@ -361,6 +395,8 @@ def reward_terms(
             contact,
             leg_q,
             weights,
+            waste_scale,
+            vel_stride,
         ],
         outputs=[terms_out, reward_out],
         device=pos_w.device,
@@ -400,6 +436,8 @@ def reward_terms_np(
     g: float = G,
     leg_stiffness_n_m: float = 75.0,
     mass_kg: float = 0.099,
+    waste_scale: float = 1.0,
+    vel_stride: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Float64 reference of ``reward_terms_kernel``; same inputs as NumPy arrays (quat_w (N, 4) in x, y, z, w order).
 
@@ -422,6 +460,8 @@ def reward_terms_np(
         "naive": np.exp(-cfg.lambda_e * np.abs(z - z_tgt)),
         "phase": np.maximum(u_bar * v_z, 0.0) * phase_gate_np(contact, energy, z_tgt, cfg),
         "vel_track": np.exp(-((v_x - np.asarray(v_x_cmd, np.float64)) ** 2 + v_y**2) / cfg.sigma_v**2),
+        "vel_err": -np.abs(v_x - np.asarray(v_x_cmd, np.float64)),
+        "vel_stride": np.zeros_like(z) if vel_stride is None else np.asarray(vel_stride, np.float64),
         "lat_vel": -(v_y**2),
         "heading": -(psi**2),
         "yaw_rate": -(ang_vel_w[:, 2] ** 2),
@@ -433,4 +473,5 @@ def reward_terms_np(
     by_name["waste"] = -p_waste * (by_name["vel_track"] if cfg.waste_by_tracking else 1.0)
     terms = np.stack([by_name[name] for name in TERM_NAMES], axis=1)
     weights = np.array(list(cfg.weights().values()))
+    weights[WASTE] *= waste_scale
     return terms, terms @ weights

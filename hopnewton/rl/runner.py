@@ -49,13 +49,14 @@ class ProgressLogger(Logger):
 
         metrics = {name: self._extra(log_key(name)) for name in METRIC_NAMES}
         vx_max = self._extra("Curriculum/vx_cmd_max")
+        waste_scale = self._extra("Curriculum/waste_scale")
         rew = self.rewbuffer
         mean_reward = statistics.mean(rew) if len(rew) else None
         with contextlib.redirect_stdout(io.StringIO()):
             super().log(it, start_it, total_it, collect_time, learn_time, *args, **kw)
-        self.progress(it, collect_time, learn_time, mean_reward, metrics, vx_max)
+        self.progress(it, collect_time, learn_time, mean_reward, metrics, vx_max, waste_scale)
 
-    def progress(self, it, collect_time, learn_time, mean_reward, metrics: dict, vx_max=None):
+    def progress(self, it, collect_time, learn_time, mean_reward, metrics: dict, vx_max=None, waste_scale=None):
         """One history row and one printed line; raises TimeUp after the iteration that crosses the limit.
         ``metrics``: the iteration's mean of each episode metric (``METRIC_NAMES``; None where no episode ended)."""
         self.done += 1
@@ -64,6 +65,7 @@ class ProgressLogger(Logger):
         row = {"iteration": it + 1, "wall_s": round(self.offset_s + elapsed, 3)}
         row["env_steps"] = self.offset_steps + self.done * self.samples
         row.update(mean_reward=mean_reward, **{name: metrics[name] for name in METRIC_NAMES}, vx_cmd_max=vx_max)
+        row["waste_scale"] = waste_scale  # the energy curriculum's factor on w_waste
         self.history.append(row)
 
         def fmt(v, f):
@@ -103,7 +105,8 @@ class ProgressLogger(Logger):
         if not self.history:
             return
         with path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(self.history[0]))
+            columns = dict.fromkeys(key for row in self.history for key in row)  # an earlier part may lack some
+            writer = csv.DictWriter(f, fieldnames=list(columns))
             writer.writeheader()
             writer.writerows(self.history)
 
