@@ -47,3 +47,10 @@ def test_the_runner_writes_the_committed_models_progress_columns(task, tmp_path)
         assert list(row) == next(csv.reader(f))
     assert {name: float(row[name]) for name in METRIC_NAMES} == {n: float(v.mean()) for n, v in values.items()}
     assert float(row["vx_cmd_max"]) == 0.5
+    # a run with the energy curriculum adds its waste factor; a part resumed from a run without it still writes
+    logger.ep_extras = [{"Curriculum/waste_scale": torch.tensor(0.75)}]
+    logger.log(1, 0, 2, 1.0, 1.0, {}, 1e-3, torch.ones(4), None)
+    logger.write_csv(tmp_path / "progress.csv")
+    with (tmp_path / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[1])[-1] == "waste_scale" and float(rows[1]["waste_scale"]) == 0.75 and rows[0]["waste_scale"] == ""

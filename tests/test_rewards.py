@@ -317,9 +317,10 @@ def test_a_config_saved_before_the_waste_term_was_renamed_still_loads():
     assert from_jsonable(RewardConfig(), {"w_eff": 0.0, "w_phase": 2.0}) == RewardConfig(w_waste=0.0, w_phase=2.0)
     saved = {"num_envs": 8, "reward": {"w_eff": 0.1}}
     got = with_current_names(EnvConfig(), saved)
-    # w_eff under its new name; waste_by_tracking and w_vel_err, added since, at the values such a run trained with
+    # w_eff under its new name; the fields added since at the values such a run trained with
     assert got["num_envs"] == 8
-    assert got["reward"] == {"w_waste": 0.1, "waste_by_tracking": False, "w_vel_err": 0.0}
+    added = {"waste_by_tracking": False, "w_vel_err": 0.0, "w_vel_stride": 0.0, "stride_max_s": 1.0}
+    assert got["reward"] == {"w_waste": 0.1, **added}
     assert got["curriculum"]["enabled"] is False  # added since: what a config without it trained with
 
 

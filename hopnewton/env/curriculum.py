@@ -34,7 +34,12 @@ from hopnewton.util.fields import check_numbers
 class CommandCurriculum:
     """When and how far to widen the forward-speed command range (``EnvConfig.curriculum``)."""
 
-    ADDED_FIELDS: ClassVar[dict[str, object]] = {"min_hop_hz": 0.0, "waste_start_scale": 1.0}
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {
+        "min_hop_hz": 0.0,
+        "waste_start_scale": 1.0,
+        "waste_ramp_margin_vx": 0.0,
+        "waste_ramp_steps": 4800,
+    }
     """{field: the value that trains as before the field existed}: a saved config without the field has it."""
 
     enabled: bool = False

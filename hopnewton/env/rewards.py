@@ -53,7 +53,12 @@ class RewardConfig:
 
     RENAMED_FIELDS: ClassVar[dict[str, str]] = {"w_eff": "w_waste"}
     """{old name: new name} of renamed fields: a saved config (config.json) with an old name still loads."""
-    ADDED_FIELDS: ClassVar[dict[str, object]] = {"waste_by_tracking": False, "w_vel_err": 0.0, "w_vel_stride": 0.0}
+    ADDED_FIELDS: ClassVar[dict[str, object]] = {
+        "waste_by_tracking": False,
+        "w_vel_err": 0.0,
+        "w_vel_stride": 0.0,
+        "stride_max_s": 1.0,
+    }
     """{field: the value that trains as before the field existed}: a saved config without the field had it."""
 
     w_manifold: float = 6.0

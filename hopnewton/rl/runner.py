@@ -65,7 +65,8 @@ class ProgressLogger(Logger):
         row = {"iteration": it + 1, "wall_s": round(self.offset_s + elapsed, 3)}
         row["env_steps"] = self.offset_steps + self.done * self.samples
         row.update(mean_reward=mean_reward, **{name: metrics[name] for name in METRIC_NAMES}, vx_cmd_max=vx_max)
-        row["waste_scale"] = waste_scale  # the energy curriculum's factor on w_waste
+        if waste_scale is not None:  # the energy curriculum's factor on w_waste, in runs that use it
+            row["waste_scale"] = waste_scale
         self.history.append(row)
 
         def fmt(v, f):
