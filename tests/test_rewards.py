@@ -386,8 +386,11 @@ def test_waste_scale_scales_only_the_waste_weight(scale):
     rewards.reward_terms(**arrays, weights=weights, terms_out=terms, reward_out=reward, waste_scale=factor)
     np.testing.assert_array_equal(terms.numpy(), arrays_terms)
     terms_ref, reward_ref = rewards.reward_terms_np(**f32, cfg=cfg, f_max_n=F_MAX, g=G, waste_scale=scale)
+    _, reward_full = rewards.reward_terms_np(**f32, cfg=cfg, f_max_n=F_MAX, g=G)
+    # only the waste weight changed: the difference is (scale - 1) w_waste waste, env by env
+    np.testing.assert_allclose(reward_ref - reward_full, (scale - 1.0) * terms_ref[:, COL["waste"]], atol=1e-9)
+    assert scale == 1.0 or np.all(np.abs(terms_ref[:, COL["waste"]]) > 0.0)
     w = np.array(list(cfg.weights().values()))
     w[COL["waste"]] *= scale
-    np.testing.assert_allclose(reward_ref, terms_ref @ w, rtol=1e-12)
     mag = np.abs(terms_ref) @ np.abs(w)
     assert np.all(np.abs(reward.numpy() - reward_ref) <= RTOL32 * mag + ATOL32)

@@ -15,8 +15,10 @@ DEVICE = "cpu"
 COL = TERM_NAMES.index("vel_stride")
 
 
-def _run(v_x, v_x_cmd, touchdown, done, max_steps, sigma_v):
-    """The kernel over K steps of N envs (arrays (K, N)): its terms (K, N) and its windows (K, N, 2)."""
+def _run(v_x, v_x_cmd, touchdown, done, max_steps, sigma_v, terminated=None):
+    """The kernel over K steps of N envs (arrays (K, N); ``terminated`` None: no failures): its terms (K, N) and
+    its windows (K, N, 2)."""
+    terminated = np.zeros_like(done) if terminated is None else terminated
     n = v_x.shape[1]
     window = wp.zeros(n, dtype=wp.vec2, device=DEVICE)
     out = wp.zeros(n, dtype=wp.float32, device=DEVICE)
@@ -29,6 +31,7 @@ def _run(v_x, v_x_cmd, touchdown, done, max_steps, sigma_v):
             wp.array(v_x_cmd[k].astype(np.float32), device=DEVICE),
             wp.array(touchdown[k].astype(np.int32), device=DEVICE),
             wp.array(done[k].astype(bool), device=DEVICE),
+            wp.array(terminated[k].astype(np.int32), device=DEVICE),
             float(max_steps),
             float(sigma_v),
         ]
@@ -40,24 +43,29 @@ def _run(v_x, v_x_cmd, touchdown, done, max_steps, sigma_v):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_kernel_matches_the_reference_over_random_episodes(seed):
-    """Random speeds, command changes, touchdowns (1 in 40 steps), resets (1 in 150) and 1-s windows (100 steps)."""
+    """Random speeds, command changes, touchdowns (1 in 40 steps), resets (1 in 150, half of them failures) and
+    1-s windows (100 steps)."""
     rng = np.random.default_rng(seed)
     k, n = 400, 64
     v_x = rng.uniform(-0.5, 2.5, (k, n)).astype(np.float32)
     v_x_cmd = np.repeat(rng.uniform(0.0, 2.0, (k // 100, n)), 100, axis=0).astype(np.float32)
     touchdown = rng.random((k, n)) < 1 / 40
     done = rng.random((k, n)) < 1 / 150
-    terms, windows = _run(v_x, v_x_cmd, touchdown, done, 100, 0.35)
+    terminated = done & (rng.random((k, n)) < 0.5)
+    terms, windows = _run(v_x, v_x_cmd, touchdown, done, 100, 0.35, terminated)
     window = np.zeros((n, 2))
     for step in range(k):
-        ref, window = stride_track_np(v_x[step], v_x_cmd[step], touchdown[step], done[step], window, 100, 0.35)
+        args = (v_x[step], v_x_cmd[step], touchdown[step], done[step], terminated[step], 100, 0.35)
+        ref, window = stride_track_np(*args, window)
         np.testing.assert_allclose(terms[step], ref, rtol=1e-5, atol=1e-5)
         np.testing.assert_allclose(windows[step], window, rtol=1e-5, atol=1e-4)
     paid = terms > 0
     assert paid.sum() > 0.02 * k * n  # windows did close
-    assert not (paid & done).any() and np.all(terms <= 100.0 + 1e-4)  # n steps x at most 1
-    closed = (touchdown | (windows[:, :, 1] == 0)) & ~done  # a window that closed this step starts empty
-    assert np.array_equal(paid, closed)
+    assert not (paid & terminated).any() and np.all(terms <= 100.0 + 1e-4)  # n steps x at most 1
+    assert (paid & done & ~terminated).any()  # a stride closed on a time-out step is paid
+    assert np.all(windows[:, :, 1][done] == 0)  # every episode starts with an empty window
+    prev_n = np.concatenate([np.zeros((1, n)), windows[:-1, :, 1]])
+    assert np.array_equal(paid, (touchdown | (prev_n + 1 >= 100)) & ~terminated)
 
 
 def test_every_step_is_paid_for_once_on_the_command():
@@ -99,25 +107,29 @@ def test_the_stride_term_is_best_with_the_mean_speed_on_the_command_where_the_st
 
 
 def test_env_pays_the_stride_term_at_touchdowns_and_counts_its_weight():
-    """In the env's captured step: the term is paid only on a touchdown or a full window, never on a done step, and
-    ``w_vel_stride`` weighs it into the reward."""
+    """In the env's captured step: a window closes exactly on a touchdown or after ``stride_max_s``, never pays on a
+    failure, and ``w_vel_stride`` weighs it into the reward."""
     cfg = EnvConfig(num_envs=16, seed=2, reward=RewardConfig(w_vel_stride=2.0, stride_max_s=0.5))
     env = HopEnv(cfg)
+    weights = np.array(list(cfg.reward.weights().values()))
     gen = torch.Generator().manual_seed(0)
-    paid_steps = 0
-    for _ in range(200):
+    prev_n = env.stride_window.numpy()[:, 1].copy()
+    on_touchdown = 0
+    for _ in range(300):
         throttle = 0.45 + 0.1 * torch.rand((16, 1), generator=gen)  # about hover: the foot comes down now and then
         _, reward, done, _ = env.step(throttle.expand(16, 4) * 2 - 1)
+        done = done.numpy().astype(bool)
         term = env.terms.numpy()[:, COL]
-        window = env.stride_window.numpy()
+        n = env.stride_window.numpy()[:, 1]
         touchdown = env.sim.touchdown.numpy() == 1
-        paid = term > 0
-        assert not (paid & done.numpy().astype(bool)).any()
-        assert np.all(~paid | touchdown | (window[:, 1] == 0))
-        assert np.all(term <= 50 + 1e-3)  # 0.5 s of 10-ms steps
-        paid_steps += int(paid.sum())
+        failed = env.terminated.numpy() != 0
+        closed = (n == 0) & ~done
+        assert np.array_equal(closed, (touchdown | (prev_n + 1 >= 50)) & ~done)
+        assert np.all(n[done] == 0) and np.all(term[failed] == 0.0)
+        assert np.all(term <= 50 + 1e-3)  # 0.5 s of 10-ms steps, each paid at most 1
+        on_touchdown += int((closed & touchdown & (prev_n + 1 < 50)).sum())
         no_stride = env.terms.numpy().copy()
         no_stride[:, COL] = 0.0
-        weights = np.array(list(cfg.reward.weights().values()))
         np.testing.assert_allclose(reward.numpy(), no_stride @ weights + 2.0 * term, rtol=1e-4, atol=1e-3)
-    assert paid_steps > 16  # windows closed
+        prev_n = n.copy()
+    assert on_touchdown > 0  # strides that a touchdown closed, not only full windows

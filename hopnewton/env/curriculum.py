@@ -88,10 +88,8 @@ class CommandCurriculum:
         check_numbers(
             self, positive=("step_vx", "min_samples", "check_every_steps", "waste_ramp_steps"), prefix="curriculum"
         )
-        if not 0.0 <= self.waste_start_scale <= 1.0:
+        if not 0.0 <= self.waste_start_scale <= 1.0:  # (check_numbers has refused negative and non-finite values)
             raise ValueError(f"curriculum.waste_start_scale must be in [0, 1], got {self.waste_start_scale!r}")
-        if self.waste_ramp_margin_vx < 0.0:
-            raise ValueError(f"curriculum.waste_ramp_margin_vx must be >= 0, got {self.waste_ramp_margin_vx!r}")
         for name in ("min_samples", "check_every_steps", "waste_ramp_steps"):
             if isinstance(getattr(self, name), bool) or int(getattr(self, name)) != getattr(self, name):
                 raise ValueError(f"curriculum.{name} must be an integer, got {getattr(self, name)!r}")
@@ -163,7 +161,10 @@ class CurriculumTracker:
         self._prev_contact = down & ~done  # a reset env starts in flight
         self._steps += 1
         if self._steps % self.cfg.check_every_steps == 0:
-            near_top = self.vx_cmd_max >= self.hi - self.cfg.waste_ramp_margin_vx - 1e-6  # the one host sync
+            # the bound before this decision (a host sync, only with the energy curriculum)
+            near_top = (
+                self.cfg.waste_start_scale < 1.0 and self.vx_cmd_max >= self.hi - self.cfg.waste_ramp_margin_vx - 1e-6
+            )
             self._decide()
             if near_top:  # the steps since the last check ran at this bound
                 self.top_steps += self.cfg.check_every_steps

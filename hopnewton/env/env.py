@@ -266,7 +266,15 @@ class HopEnv:
         self._launch(
             stride_track_kernel,
             n,
-            [s.lin_vel_w, self.v_x_cmd, s.touchdown, self.done, self._stride_steps, cfg.reward.sigma_v],
+            [
+                s.lin_vel_w,
+                self.v_x_cmd,
+                s.touchdown,
+                self.done,
+                self.terminated,
+                self._stride_steps,
+                cfg.reward.sigma_v,
+            ],
             [self.stride_window, self.vel_stride],
         )
         self._launch(

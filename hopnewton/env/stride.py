@@ -18,6 +18,7 @@ def stride_track_kernel(
     v_x_cmd: wp.array[wp.float32],
     touchdown: wp.array[wp.int32],
     done: wp.array[wp.bool],
+    terminated: wp.array[wp.int32],
     max_steps: wp.float32,
     sigma_v: wp.float32,
     window: wp.array[wp.vec2],
@@ -27,7 +28,8 @@ def stride_track_kernel(
 
     ``window[env]`` = (sum of v_x - v_x_cmd, steps) of the open stride. This step joins it; a touchdown, or
     ``max_steps`` steps without one, closes it and pays n exp(-(sum / n)^2 / sigma_v^2). An env that is done this
-    step (a failure or a time-out) pays nothing and starts its next episode with an empty window.
+    step starts its next episode with an empty window; one that failed (``terminated``) is not paid for a stride it
+    closed in the fall, one that timed out is (the stride was run within the episode).
     """
     env = wp.tid()
     w = window[env]
@@ -39,8 +41,9 @@ def stride_track_kernel(
         out = n * wp.exp(-mean * mean / (sigma_v * sigma_v))
         err_sum = 0.0
         n = 0.0
-    if done[env]:
+    if terminated[env] != 0:
         out = 0.0
+    if done[env]:
         err_sum = 0.0
         n = 0.0
     window[env] = wp.vec2(err_sum, n)
@@ -52,9 +55,10 @@ def stride_track_np(
     v_x_cmd: np.ndarray,
     touchdown: np.ndarray,
     done: np.ndarray,
-    window: np.ndarray,
+    terminated: np.ndarray,
     max_steps: float,
     sigma_v: float,
+    window: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Float64 reference of ``stride_track_kernel`` for one step: (the term (N,), the next window (N, 2))."""
     err_sum = window[:, 0] + (np.asarray(v_x, np.float64) - np.asarray(v_x_cmd, np.float64))
@@ -62,5 +66,5 @@ def stride_track_np(
     close = (np.asarray(touchdown) == 1) | (n >= max_steps)
     out = np.where(close, n * np.exp(-((err_sum / n) ** 2) / sigma_v**2), 0.0)
     keep = ~close & ~np.asarray(done, bool)
-    out = np.where(np.asarray(done, bool), 0.0, out)
+    out = np.where(np.asarray(terminated) != 0, 0.0, out)
     return out, np.stack([np.where(keep, err_sum, 0.0), np.where(keep, n, 0.0)], axis=1)
