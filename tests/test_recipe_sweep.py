@@ -188,12 +188,14 @@ S10 = {
     "r15_stride": {"reward.w_vel_track": 0.0, "reward.w_vel_stride": 3.0},
     "r16_energy": {"curriculum.waste_start_scale": 0.5, "curriculum.waste_ramp_margin_vx": 0.5},
 }
+S10["r17_stride_energy"] = S10["r14_stride_mix"] | S10["r16_energy"]
 
 
 @pytest.mark.parametrize(("name", "change"), S10.items(), ids=list(S10))
-def test_s10_candidates_are_the_default_with_one_idea(name, change):
-    """s10 tries the stride-averaged tracking term (two splits of the tracking weight) and the energy curriculum on
-    today's default (docs/runs/recipe_sweep/s10/): each a drop-in task file, the default's budget, two seeds."""
+def test_s10_candidates_are_the_default_with_their_ideas(name, change):
+    """s10 tries the stride-averaged tracking term (two splits of the tracking weight), the energy curriculum and
+    (r17) both on today's default (docs/runs/recipe_sweep/s10/): each a drop-in task file with only those changes,
+    the default's budget, two seeds."""
     from hopnewton.tools.sweep import load_sweep
 
     c = _load(SWEEP / "s10" / "candidates" / f"{name}.py")
