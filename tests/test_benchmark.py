@@ -3,6 +3,7 @@ and exit status 1."""
 
 import json
 
+import numpy as np
 import pytest
 
 from hopnewton.tools.benchmark import MEASUREMENTS, main
@@ -79,9 +80,11 @@ def test_bad_options_are_a_usage_error(tmp_path, capsys):
     assert main(["--device", "cpu", "--out", str(tmp_path), "--num-envs", "0"]) == 2
 
 
-def test_nested_layers_are_timed_together_and_none_beats_the_one_it_contains(tmp_path):
-    """The five layers are timed interleaved (same stretch of the rollout); an outer layer (e.g. HopEnv.step) is
-    never faster than a layer it contains (e.g. mujoco_warp.step) beyond the noise of their paired repeats."""
+def test_nested_layers_are_timed_together_and_checked_for_containment(tmp_path):
+    """The five layers are timed interleaved (same stretch of the rollout), and the report checks each outer layer
+    (e.g. HopEnv.step) against the layer it contains (e.g. mujoco_warp.step). Whether this machine's timings obey it
+    is the benchmark's finding (its table flags "a timing artefact"), not a test's: at 16 envs x 4 steps on a shared
+    CI core the captured env step once timed 4 % faster than the sim step it contains."""
     argv = ["--device", "cpu", "--num-envs", "16", "--steps", "4", "--repeats", "7", "--warmup", "1"]
     assert main([*argv, "--skip", "train", "mujoco-c", "--out", str(tmp_path)]) == 0
     results = json.loads((tmp_path / "benchmark.json").read_text())
@@ -90,8 +93,30 @@ def test_nested_layers_are_timed_together_and_none_beats_the_one_it_contains(tmp
     checks = results["containment"]
     pairs = {("env_step", "env_graph"), ("env_graph", "sim_step"), ("sim_step", "solver_step")}
     assert {(c["outer"], c["inner"]) for c in checks} == pairs | {("solver_step", "mjwarp_step")}
-    assert not [c for c in checks if c["violated"]], checks
+    for c in checks:  # each check is the median of its paired repeats' ratios, against their spread
+        assert len(c["ratios"]) == 7 and c["ratio"] == pytest.approx(float(np.median(c["ratios"])))
+        assert c["violated"] == (c["ratio"] > 1.0 + c["noise"])
     assert "## Nested layers" in (tmp_path / "benchmark.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("inner_s", "violated"),
+    [
+        ([1.0, 1.0, 1.0, 1.0, 1.0], False),  # the inner layer as fast as the outer one: within the 2 % floor
+        ([0.5, 0.6, 0.5, 0.55, 0.5], False),  # the inner layer faster: as it should be
+        ([1.2, 1.21, 1.19, 1.2, 1.2], True),  # the inner layer 20 % slower in every repeat: an artefact
+        ([1.3, 0.7, 1.4, 0.6, 1.05], False),  # 5 % slower in the median, but the repeats spread by 30 %
+    ],
+)
+def test_containment_flags_an_outer_layer_faster_beyond_the_noise(inner_s, violated):
+    from hopnewton.tools.benchmark.report import containment
+
+    outer = {"num_envs": 8, "measurement": "env_graph", "interleaved": True, "env_steps_per_s": 1.0}
+    inner = {"num_envs": 8, "measurement": "sim_step", "interleaved": True, "env_steps_per_s": 1.0}
+    rows = [{**outer, "seconds": [1.0] * 5}, {**inner, "seconds": inner_s}]
+    (check,) = containment({"rows": rows})
+    assert (check["outer"], check["inner"]) == ("env_graph", "sim_step")
+    assert check["ratio"] == pytest.approx(float(np.median(inner_s))) and check["violated"] is violated
 
 
 def test_the_report_names_the_commit_given_by_the_gpu_call(monkeypatch):
