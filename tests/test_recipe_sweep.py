@@ -189,13 +189,14 @@ S10 = {
     "r16_energy": {"curriculum.waste_start_scale": 0.5, "curriculum.waste_ramp_margin_vx": 0.5},
 }
 S10["r17_stride_energy"] = S10["r14_stride_mix"] | S10["r16_energy"]
+S10["r18_z30"] = {"z_tgt_range": [0.3, 0.65]}  # trains below the grid's 0.35-m row; evaluation keeps 0.35-0.65
 
 
 @pytest.mark.parametrize(("name", "change"), S10.items(), ids=list(S10))
 def test_s10_candidates_are_the_default_with_their_ideas(name, change):
-    """s10 tries the stride-averaged tracking term (two splits of the tracking weight), the energy curriculum and
-    (r17) both on today's default (docs/runs/recipe_sweep/s10/): each a drop-in task file with only those changes,
-    the default's budget, two seeds."""
+    """s10 tries the stride-averaged tracking term (two splits of the tracking weight), the energy curriculum, (r17)
+    both, and (r18) apex targets from 0.30 m on today's default (docs/runs/recipe_sweep/s10/): each a drop-in task
+    file with only those changes, the default's budget, two seeds."""
     from hopnewton.tools.sweep import load_sweep
 
     c = _load(SWEEP / "s10" / "candidates" / f"{name}.py")
