@@ -15,8 +15,8 @@ def ablation_base() -> EnvConfig:
 def env_config() -> EnvConfig:
     """Today's default (s6's r10_bias02) trained on apex targets from 0.30 m, not 0.35: the grid's 0.35-m row is the
     training box's edge, where the committed policy falls and runs slow; evaluation keeps the paper's 0.35-0.65 m.
-    In s10's warm pre-check (400 CPU iterations at a fixed 1e-4 from the committed policy) it met 12 of 15 cells
-    with 2 falls and 2.07 W at the headline, against the control's 12, 3 and 2.32 W."""
+    In s10's warm pre-check (400 CPU iterations at a fixed 1e-4 from the committed policy), over two seeds: 11.0
+    of 15 cells at 2.15 W at the headline, against the control's 12.5 at 2.22 W (seed 0 alone: 12, 2.07 W)."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
     cfg.curriculum.start_vx = 0.5
