@@ -136,6 +136,11 @@ class CurriculumTracker:
         env-second, and the falls per env-second."""
 
     @property
+    def ramps_waste(self) -> bool:
+        """Whether the energy curriculum runs: the command curriculum is on and scales the waste weight below 1."""
+        return self.active and self.cfg.waste_start_scale < 1.0
+
+    @property
     def vx_cmd_max(self) -> float:
         return float(self.bound[0])  # host sync
 
@@ -162,9 +167,7 @@ class CurriculumTracker:
         self._steps += 1
         if self._steps % self.cfg.check_every_steps == 0:
             # the bound before this decision (a host sync, only with the energy curriculum)
-            near_top = (
-                self.cfg.waste_start_scale < 1.0 and self.vx_cmd_max >= self.hi - self.cfg.waste_ramp_margin_vx - 1e-6
-            )
+            near_top = self.ramps_waste and self.vx_cmd_max >= self.hi - self.cfg.waste_ramp_margin_vx - 1e-6
             self._decide()
             if near_top:  # the steps since the last check ran at this bound
                 self.top_steps += self.cfg.check_every_steps
@@ -173,7 +176,7 @@ class CurriculumTracker:
     def waste_scale_now(self) -> float:
         """The factor on the waste weight: ``waste_start_scale`` ramped to 1 over ``waste_ramp_steps`` from the step
         the bound came near the top (1 when the curriculum is off, as in evaluation)."""
-        if not self.active:
+        if not self.ramps_waste:
             return 1.0
         start = self.cfg.waste_start_scale
         return start + (1.0 - start) * min(1.0, self.top_steps / self.cfg.waste_ramp_steps)

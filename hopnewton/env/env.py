@@ -401,7 +401,7 @@ class HopEnv:
         log["Health/nonfinite_actions"] = nonfinite.float() / entries
         log["Health/nonfinite_resets"] = self._nonfinite_t.sum().float()
         log["Curriculum/vx_cmd_max"] = self.curriculum.bound[0].clone()
-        if self.curriculum.active and self.cfg.curriculum.waste_start_scale < 1.0:  # the energy curriculum
+        if self.curriculum.ramps_waste:  # the energy curriculum
             log["Curriculum/waste_scale"] = self.curriculum.waste_scale[0].clone()
         for name, value in self.curriculum.judged.items():  # what its last decision saw
             log[f"Curriculum/top_band_{name}"] = torch.tensor(value)
