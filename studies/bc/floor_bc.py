@@ -1,0 +1,198 @@
+"""Behaviour cloning of the power floor's hops into a ``hop_forward`` actor: issue 28's warm-start candidate.
+
+    python -m studies.bc.floor_bc --out DIR/bc_floor.pt [--hops 1] [--epochs 2000] [--std 0.46] [--seed 0]
+
+Data (``floor_data``): every feasible cell of the floor table (docs/optimal_floor.json, the package's copy) replayed
+open loop in the main simulator (``ApexHopper``: ``HopperSim`` through the env's motor kernel at the env's 10 ms
+control step) from its optimized apex state for ``hops`` periods, all cells in one batch. At each control step: the
+18-D observation the env would give (``observations_np`` of the state, the throttle of the last step, the contact
+and the cell's command, v_x,cmd and z_tgt = the cell's apex height) and the action that gives the hop's throttle u
+(the env maps a to clip((a + 1) / 2, 0, 1), so a = 2u - 1). A cell stops recording at its first fall. The open-loop
+hop drifts off its orbit after one period and falls in the second in 9 of the 14 cells (docs/OPTIMAL.md), so the
+default is the first period only; later ones pair the drifted states with the orbit's phase-indexed throttles.
+
+Clone (``clone``): the task's rsl-rl actor (``tasks.load("hop_forward")``'s PPO config), its observation normalizer
+set to the data's mean and variance with a count of ``normalizer_count`` (default: that of ``models/hop_in_place``,
+280 x 4096 x 24, so that PPO moves it as slowly as it moves the CPU default's start), its mean fitted by Adam on the
+mean squared action error, its std set to ``std`` (default: about ``hop_in_place``'s, 0.46). The critic is
+``critic_from``'s (default ``models/hop_in_place/model_279.pt``, the CPU default's start), so a PPO run from the
+clone differs from the CPU default only in the actor. Saved as an rsl-rl checkpoint that ``scripts/train.py
+--init-from`` loads, with a ``config.json`` beside it (the task's, as a training run writes it) so that
+``scripts/evaluate.py --checkpoint`` runs it too (docs/runs/recipe_sweep/s12/).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from hopnewton.env.observations import observations_np
+
+HOP_IN_PLACE = "models/hop_in_place/model_279.pt"
+HOP_IN_PLACE_COUNT = 280 * 4096 * 24
+"""The observation normalizer's sample count in ``models/hop_in_place`` (its 280 GPU iterations)."""
+
+
+def floor_cells(table: dict) -> list:
+    """The feasible cells of a floor table as ``HopSolution``s, in the table's order."""
+    from hopnewton.tools.optimal.floor_table import solution_from_record
+
+    return [solution_from_record(c) for c in table["details"] if c.get("feasible", True)]
+
+
+def floor_data(cells: list, hops: int = 1, device: str = "cpu") -> dict:
+    """(obs (M, 18), actions (M, 4), cell (M,) index, phase (M,) in [0, 1), hop (M,)) of the open-loop replays of
+    ``cells`` (``HopSolution``s), one env each, ``hops`` periods each; and ``fell`` (len(cells),) bools."""
+    from hopnewton.tools.optimal.apex_hops import ApexHopper, _fell
+    from hopnewton.tools.optimal.problem import throttles
+    from hopnewton.tools.optimal.replay import apex_state
+    from hopnewton.tools.optimal.tape import CONTROL_MS
+
+    n = len(cells)
+    if n == 0:
+        raise ValueError("no feasible cell in the floor table")
+    hopper = ApexHopper(device, num_envs=n)
+    starts = [apex_state(c) for c in cells]
+    hopper.reset(np.stack([s[0] for s in starts]), np.stack([s[1] for s in starts]), np.stack([s[2] for s in starts]))
+    u = [throttles(c.x, c.n_ctrl, hopper.group) for c in cells]
+    steps = np.array([c.n_ctrl * hops for c in cells])
+    vx_cmd = np.array([c.vx_cmd_m_s for c in cells])
+    z_tgt = np.array([c.z_m for c in cells])
+    prev = np.stack([ui[-1] for ui in u])  # periodic: the step before the apex is the period's last
+    live = np.ones(n, bool)
+    out = {k: [] for k in ("obs", "actions", "cell", "phase", "hop")}
+    sim = hopper.sim
+    for k in range(int(steps.max())):
+        live &= k < steps
+        if not live.any():
+            break
+        obs = observations_np(
+            sim.pos_w.numpy(), sim.quat_w.numpy(), sim.lin_vel_w.numpy(), sim.ang_vel_w.numpy(), prev,
+            sim.contact.numpy(), vx_cmd, z_tgt,
+        )
+        now = np.stack([ui[k % len(ui)] for ui in u])
+        idx = np.flatnonzero(live)
+        out["obs"].append(obs[idx])
+        out["actions"].append(2.0 * now[idx] - 1.0)
+        out["cell"].append(idx)
+        out["phase"].append(np.array([(k % cells[i].n_ctrl) / cells[i].n_ctrl for i in idx]))
+        out["hop"].append(np.array([k // cells[i].n_ctrl for i in idx]))
+        hopper.set_throttle(now)
+        for _ in range(CONTROL_MS):
+            hopper.advance()
+            quat, pos = sim.quat_w.numpy(), sim.pos_w.numpy()
+            live &= ~np.array([_fell(quat[i], float(pos[i, 2])) for i in range(n)])
+        prev = now
+    data = {k: np.concatenate(v) for k, v in out.items()}
+    data["fell"] = np.bincount(data["cell"], minlength=n) < steps  # stopped before its last step
+    return data
+
+
+def clone(
+    data: dict,
+    epochs: int = 2000,
+    lr: float = 1e-3,
+    std: float = 0.46,
+    normalizer_count: int = HOP_IN_PLACE_COUNT,
+    critic_from: str | None = HOP_IN_PLACE,
+    seed: int = 0,
+    log=print,
+):
+    """An rsl-rl runner for ``hop_forward`` whose actor imitates ``data`` (``floor_data``); returns (runner, final
+    mean squared action error)."""
+    import torch
+
+    import tasks
+    from hopnewton.env.env import HopEnv
+    from hopnewton.rl.checkpoints import build_runner
+
+    torch.manual_seed(seed)
+    env_cfg, ppo_cfg = tasks.load("hop_forward")
+    env_cfg.num_envs, env_cfg.device = 1, "cpu"
+    runner = build_runner(HopEnv(env_cfg), ppo_cfg, "cpu")
+    actor, critic = runner.alg.actor, runner.alg.critic
+    if critic_from:
+        ckpt = torch.load(critic_from, map_location="cpu", weights_only=False)
+        critic.load_state_dict(ckpt["critic_state_dict"])
+    obs = torch.as_tensor(data["obs"], dtype=torch.float32)
+    target = torch.as_tensor(data["actions"], dtype=torch.float32)
+    norm = actor.obs_normalizer
+    with torch.no_grad():
+        var = obs.var(dim=0, unbiased=False, keepdim=True)
+        norm._mean.copy_(obs.mean(dim=0, keepdim=True))
+        norm._var.copy_(var)
+        norm._std.copy_(var.sqrt())
+        norm.count.fill_(int(normalizer_count))
+        actor.distribution.log_std_param.fill_(float(np.log(std)))
+    opt = torch.optim.Adam(actor.mlp.parameters(), lr=lr)
+    x = norm(obs)
+    loss = torch.tensor(float("nan"))
+    for epoch in range(epochs):
+        opt.zero_grad()
+        loss = torch.mean((actor.mlp(x) - target) ** 2)
+        loss.backward()
+        opt.step()
+        if log and (epoch + 1) % max(1, epochs // 5) == 0:
+            log(f"[bc] epoch {epoch + 1}/{epochs}: mean squared action error {loss.item():.4f}")
+    return runner, float(loss.item())
+
+
+def run_config() -> dict:
+    """The ``config.json`` of a ``hop_forward`` training run (task, env, PPO), for the clone's folder."""
+    import tasks
+    from hopnewton.rl.train import portable_path
+    from hopnewton.util.config_tree import to_jsonable
+
+    env_cfg, ppo_cfg = tasks.load("hop_forward")
+    config = {"task": "hop_forward", "max_iterations": 0, "resume": None, "init_from": None}
+    config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
+    config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
+    return config
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, required=True, help="the checkpoint to write (refused if it exists)")
+    p.add_argument("--table", type=Path, default=None, help="floor table (default: the package's)")
+    p.add_argument("--hops", type=int, default=1, help="periods replayed per cell (default: %(default)s)")
+    p.add_argument("--epochs", type=int, default=2000, help="Adam steps on the whole data (default: %(default)s)")
+    p.add_argument("--std", type=float, default=0.46, help="the actor's action std (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="torch seed of the actor's initial weights")
+    p.add_argument("--critic-from", default=HOP_IN_PLACE, help="checkpoint whose critic is kept ('' for a fresh one)")
+    p.add_argument("--overwrite", action="store_true", help="replace --out")
+    args = p.parse_args(argv)
+    if args.hops < 1 or args.epochs < 1 or not args.std > 0:
+        p.error("--hops and --epochs must be >= 1 and --std > 0")
+    if args.out.exists() and not args.overwrite:
+        p.error(f"--out {args.out} exists; pass --overwrite to replace it")
+    if args.critic_from and not Path(args.critic_from).is_file():
+        p.error(f"--critic-from {args.critic_from}: no such file")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    import json
+
+    args = parse_args(argv)
+    from hopnewton import FLOOR_TABLE
+
+    table = json.loads((args.table or FLOOR_TABLE).read_text())
+    cells = floor_cells(table)
+    data = floor_data(cells, args.hops)
+    print(
+        f"[bc] {len(cells)} cells x {args.hops} hops: {len(data['obs'])} samples; fell: "
+        f"{[(c.vx_cmd_m_s, c.z_m) for c, f in zip(cells, data['fell'], strict=True) if f]}"
+    )
+    runner, mse = clone(data, args.epochs, std=args.std, critic_from=args.critic_from or None, seed=args.seed)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    runner.save(str(args.out), {"bc": {"samples": len(data["obs"]), "mse": mse, "argv": sys.argv[1:]}})
+    (args.out.parent / "config.json").write_text(json.dumps(run_config(), indent=2))
+    print(f"[bc] wrote {args.out} (mean squared action error {mse:.4f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
