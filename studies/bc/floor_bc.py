@@ -1,6 +1,7 @@
 """Behaviour cloning of the power floor's hops into a ``hop_forward`` actor: issue 28's warm-start candidate.
 
     python -m studies.bc.floor_bc --out DIR/bc_floor.pt [--hops 1] [--epochs 2000] [--std 0.46] [--seed 0]
+        [--critic-from CKPT] [--table FLOOR_JSON] [--overwrite]
 
 Data (``floor_data``): every feasible cell of the floor table (docs/optimal_floor.json, the package's copy) replayed
 open loop in the main simulator (``ApexHopper``: ``HopperSim`` through the env's motor kernel at the env's 10 ms
@@ -23,13 +24,15 @@ clone differs from the CPU default only in the actor. Saved as an rsl-rl checkpo
 
 from __future__ import annotations
 
-import argparse
-import sys
+import json
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hopnewton.env.observations import observations_np
+from hopnewton.util.config_tree import to_jsonable
 
 HOP_IN_PLACE = "models/hop_in_place/model_279.pt"
 HOP_IN_PLACE_COUNT = 280 * 4096 * 24
@@ -70,8 +73,14 @@ def floor_data(cells: list, hops: int = 1, device: str = "cpu") -> dict:
         if not live.any():
             break
         obs = observations_np(
-            sim.pos_w.numpy(), sim.quat_w.numpy(), sim.lin_vel_w.numpy(), sim.ang_vel_w.numpy(), prev,
-            sim.contact.numpy(), vx_cmd, z_tgt,
+            sim.pos_w.numpy(),
+            sim.quat_w.numpy(),
+            sim.lin_vel_w.numpy(),
+            sim.ang_vel_w.numpy(),
+            prev,
+            sim.contact.numpy(),
+            vx_cmd,
+            z_tgt,
         )
         now = np.stack([ui[k % len(ui)] for ui in u])
         idx = np.flatnonzero(live)
@@ -144,7 +153,6 @@ def run_config() -> dict:
     """The ``config.json`` of a ``hop_forward`` training run (task, env, PPO), for the clone's folder."""
     import tasks
     from hopnewton.rl.train import portable_path
-    from hopnewton.util.config_tree import to_jsonable
 
     env_cfg, ppo_cfg = tasks.load("hop_forward")
     config = {"task": "hop_forward", "max_iterations": 0, "resume": None, "init_from": None}
@@ -153,45 +161,76 @@ def run_config() -> dict:
     return config
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, required=True, help="the checkpoint to write (refused if it exists)")
-    p.add_argument("--table", type=Path, default=None, help="floor table (default: the package's)")
-    p.add_argument("--hops", type=int, default=1, help="periods replayed per cell (default: %(default)s)")
-    p.add_argument("--epochs", type=int, default=2000, help="Adam steps on the whole data (default: %(default)s)")
-    p.add_argument("--std", type=float, default=0.46, help="the actor's action std (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="torch seed of the actor's initial weights")
-    p.add_argument("--critic-from", default=HOP_IN_PLACE, help="checkpoint whose critic is kept ('' for a fresh one)")
-    p.add_argument("--overwrite", action="store_true", help="replace --out")
-    args = p.parse_args(argv)
-    if args.hops < 1 or args.epochs < 1 or not args.std > 0:
-        p.error("--hops and --epochs must be >= 1 and --std > 0")
+class BCError(ValueError):
+    """A bad input of ``python -m studies.bc.floor_bc``: one line, exit 2."""
+
+
+@dataclass
+class BCArgs:
+    """What one ``python -m studies.bc.floor_bc`` call does."""
+
+    out: Path
+    """The checkpoint to write (a config.json is written beside it)."""
+    table: Path | None = None
+    """Floor table (default: the package's, docs/optimal_floor.json in a clone)."""
+    hops: int = 1
+    """Periods replayed per cell, from the optimized apex."""
+    epochs: int = 2000
+    """Adam steps on the whole data set."""
+    std: float = 0.46
+    """The actor's action std (models/hop_in_place's is about 0.46)."""
+    seed: int = 0
+    """Torch seed of the actor's initial weights."""
+    critic_from: str = HOP_IN_PLACE
+    """Checkpoint whose critic the clone keeps ('' for a fresh one)."""
+    overwrite: bool = False
+    """Replace --out."""
+
+
+def parse_args(argv: list[str] | None = None) -> BCArgs:
+    """The command line as ``BCArgs``, checked (``BCError``)."""
+    from hopnewton.util.cli import parse
+
+    args = parse(BCArgs, argv, prog="python -m studies.bc.floor_bc", description=__doc__.split("\n\n")[0])
+    if not 1 <= args.hops <= 10:
+        raise BCError(f"--hops must be in [1, 10], got {args.hops}")
+    if args.epochs < 1:
+        raise BCError(f"--epochs must be >= 1, got {args.epochs}")
+    if not (math.isfinite(args.std) and args.std > 0):
+        raise BCError(f"--std must be a positive number, got {args.std}")
     if args.out.exists() and not args.overwrite:
-        p.error(f"--out {args.out} exists; pass --overwrite to replace it")
-    if args.critic_from and not Path(args.critic_from).is_file():
-        p.error(f"--critic-from {args.critic_from}: no such file")
+        raise BCError(f"--out {args.out} exists; pass --overwrite to replace it")
+    if args.out.is_dir():
+        raise BCError(f"--out {args.out} is a folder, not a checkpoint path")
+    for flag, path in (("--critic-from", args.critic_from), ("--table", args.table)):
+        if path and not Path(path).is_file():
+            raise BCError(f"{flag} {path}: no such file")
     return args
 
 
-def main(argv: list[str] | None = None) -> int:
-    import json
-
-    args = parse_args(argv)
+def build(args: BCArgs, log=print) -> None:
+    """Replay the floor, clone it, write ``args.out`` and its config.json."""
     from hopnewton import FLOOR_TABLE
 
-    table = json.loads((args.table or FLOOR_TABLE).read_text())
-    cells = floor_cells(table)
+    try:
+        table = json.loads((args.table or FLOOR_TABLE).read_text())
+        cells = floor_cells(table)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise BCError(f"--table {args.table or FLOOR_TABLE}: not a floor table ({type(exc).__name__}: {exc})") from None
     data = floor_data(cells, args.hops)
-    print(
-        f"[bc] {len(cells)} cells x {args.hops} hops: {len(data['obs'])} samples; fell: "
-        f"{[(c.vx_cmd_m_s, c.z_m) for c, f in zip(cells, data['fell'], strict=True) if f]}"
-    )
-    runner, mse = clone(data, args.epochs, std=args.std, critic_from=args.critic_from or None, seed=args.seed)
+    fell = [(c.vx_cmd_m_s, c.z_m) for c, f in zip(cells, data["fell"], strict=True) if f]
+    log(f"[bc] {len(cells)} cells x {args.hops} hops: {len(data['obs'])} samples; cells that fell: {fell or 'none'}")
+    runner, mse = clone(data, args.epochs, std=args.std, critic_from=args.critic_from or None, seed=args.seed, log=log)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    runner.save(str(args.out), {"bc": {"samples": len(data["obs"]), "mse": mse, "argv": sys.argv[1:]}})
+    runner.save(str(args.out), {"bc": {"samples": len(data["obs"]), "mse": mse, "args": to_jsonable(args)}})
     (args.out.parent / "config.json").write_text(json.dumps(run_config(), indent=2))
-    print(f"[bc] wrote {args.out} (mean squared action error {mse:.4f})")
-    return 0
+    log(f"[bc] wrote {args.out} (mean squared action error {mse:.4f})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hopnewton.util.cli import run_cli
+
+    return run_cli(lambda: build(parse_args(argv)), (BCError,))
 
 
 if __name__ == "__main__":
