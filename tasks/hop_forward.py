@@ -13,10 +13,11 @@ def ablation_base() -> EnvConfig:
 
 
 def env_config() -> EnvConfig:
-    """The recipe (docs/TRAINING.md; recipe sweeps s2, s4 and s6, docs/runs/recipe_sweep/): the command curriculum
+    """The recipe (docs/TRAINING.md; recipe sweeps s2, s4, s6 and s10, docs/runs/recipe_sweep/): the command curriculum
     from 0.5 m/s in steps of 0.5 m/s, promoted while the top band hops and tracks within 0.2 m/s, a velocity kernel of
-    width 0.35 m/s and a waste weight of 1.0 per W (s6's r10_bias02: 11.5 of 15 grid cells over two seeds, against
-    10.3 over three for the same recipe promoted within 0.1 m/s)."""
+    width 0.35 m/s whose weight is split between the per-step term (1) and the stride-averaged term (2), and a waste
+    weight of 1.0 per W (s10's r14_stride_mix: 12.0 of 15 grid cells over two seeds with no grid falls, against s6's
+    r10_bias02, the same with the whole weight of 3 per step: 11.5 and 4 falls)."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
     cfg.curriculum.start_vx = 0.5
@@ -24,6 +25,8 @@ def env_config() -> EnvConfig:
     cfg.reward.sigma_v = 0.35
     cfg.curriculum.max_vx_bias = 0.2
     cfg.reward.w_waste = 1.0
+    cfg.reward.w_vel_track = 1.0
+    cfg.reward.w_vel_stride = 2.0
     return cfg
 
 

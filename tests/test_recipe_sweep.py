@@ -92,13 +92,14 @@ def test_s4_candidates_are_their_sources_with_a_1200_iteration_budget(name, sour
     assert c.budget() == dataclasses.replace(src.budget(), max_iterations=1200)
 
 
-def test_the_default_is_r4_with_a_1200_iteration_budget_promoted_within_0_2():
+def test_the_default_is_r4_with_a_1200_iteration_budget_promoted_within_0_2_and_the_stride_term():
     """r4_curfast_w1 met 14 of 15 grid cells at 1,185 iterations (docs/runs/recipe_sweep/s2/README.md), the most of
     any candidate: tasks/hop_forward.py is s4's r4_1200, that recipe trained from scratch for 1,200 iterations, with
-    s6's one change (the curriculum promotes within 0.2 m/s, not 0.1)."""
+    s6's one change (the curriculum promotes within 0.2 m/s, not 0.1) and s10's (2 of the tracking weight of 3 moved
+    to the stride-averaged term)."""
     chosen = _load(SWEEP / "s4" / "candidates" / "r4_1200.py")
     default = hop_forward.env_config()
-    assert _changed(default, chosen.env_config()) == {"curriculum.max_vx_bias": 0.2}
+    assert _changed(default, chosen.env_config()) == {"curriculum.max_vx_bias": 0.2} | S10["r14_stride_mix"]
     assert chosen.budget() == hop_forward.budget()
 
 
@@ -147,8 +148,8 @@ def test_s6_candidates_are_the_default_with_one_change(name, change):
     c = _load(SWEEP / "s6" / "candidates" / f"{name}.py")
     cfg = c.env_config()
     cfg.validate()
-    base = hop_forward.env_config()
-    base.curriculum.max_vx_bias = 0.1  # the default that s6 ran against (s4's r4_1200): its winner r10 is today's
+    base = _s6_winner().env_config()
+    base.curriculum.max_vx_bias = 0.1  # the default that s6 ran against (s4's r4_1200)
     assert _changed(cfg, base) == change
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
     assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
@@ -157,10 +158,23 @@ def test_s6_candidates_are_the_default_with_one_change(name, change):
     assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
 
 
-def test_s6_winner_is_the_default():
-    """s6's r10_bias02 won (docs/runs/recipe_sweep/s6/README.md) and became tasks/hop_forward.py: the committed model
-    is its seed 0 (tests/test_models.py checks the config)."""
-    c = _load(SWEEP / "s6" / "candidates" / "r10_bias02.py")
+def _s6_winner():
+    """s6's r10_bias02: the default from s6 until s10 (the one s8, s9 and s10 ran against)."""
+    return _load(SWEEP / "s6" / "candidates" / "r10_bias02.py")
+
+
+def test_s6_winner_is_the_default_before_s10():
+    """s6's r10_bias02 won (docs/runs/recipe_sweep/s6/README.md) and was tasks/hop_forward.py until s10's r14, which
+    changed nothing but the split of the tracking weight."""
+    c = _s6_winner()
+    assert _changed(hop_forward.env_config(), c.env_config()) == S10["r14_stride_mix"]
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+
+
+def test_s10_winner_is_the_default():
+    """s10's r14_stride_mix won on the GPU (docs/runs/recipe_sweep/s10/README.md) and became tasks/hop_forward.py: the
+    committed model is its seed 0 (tests/test_models.py checks the config)."""
+    c = _load(SWEEP / "s10" / "candidates" / "r14_stride_mix.py")
     assert to_jsonable(c.env_config()) == to_jsonable(hop_forward.env_config())
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
 
@@ -170,14 +184,15 @@ def test_s6_winner_is_the_default():
     [("s8", "r11_vel6", {"reward.w_vel_track": 6.0}), ("s9", "r12_waste15", {"reward.w_waste": 1.5})],
 )
 def test_s8_s9_candidates_are_the_default_with_one_change(sweep_dir, name, change):
-    """s8 doubles the tracking weight of today's default, s9 raises its waste weight (docs/runs/recipe_sweep/s8/,
-    s9/): each a drop-in task file with one field changed and the default's budget, with two seeds."""
+    """s8 doubles the tracking weight of the default of their day (s6's winner), s9 raises its waste weight
+    (docs/runs/recipe_sweep/s8/, s9/): each a drop-in task file with one field changed and the default's budget, with
+    two seeds."""
     from hopnewton.tools.sweep import load_sweep
 
     c = _load(SWEEP / sweep_dir / "candidates" / f"{name}.py")
     cfg = c.env_config()
     cfg.validate()
-    assert _changed(cfg, hop_forward.env_config()) == change
+    assert _changed(cfg, _s6_winner().env_config()) == change
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
     sweep = load_sweep(SWEEP / sweep_dir / "sweep.toml")
     assert {(x.name, x.seed) for x in sweep.candidates} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
@@ -195,14 +210,14 @@ S10["r18_z30"] = {"z_tgt_range": [0.3, 0.65]}  # trains below the grid's 0.35-m 
 @pytest.mark.parametrize(("name", "change"), S10.items(), ids=list(S10))
 def test_s10_candidates_are_the_default_with_their_ideas(name, change):
     """s10 tries the stride-averaged tracking term (two splits of the tracking weight), the energy curriculum, (r17)
-    both, and (r18) apex targets from 0.30 m on today's default (docs/runs/recipe_sweep/s10/): each a drop-in task
-    file with only those changes, the default's budget, two seeds."""
+    both, and (r18) apex targets from 0.30 m on the default of their day, s6's winner (docs/runs/recipe_sweep/s10/):
+    each a drop-in task file with only those changes, the default's budget, two seeds."""
     from hopnewton.tools.sweep import load_sweep
 
     c = _load(SWEEP / "s10" / "candidates" / f"{name}.py")
     cfg = c.env_config()
     cfg.validate()
-    assert _changed(cfg, hop_forward.env_config()) == change
+    assert _changed(cfg, _s6_winner().env_config()) == change
     assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
     assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
     sweep = load_sweep(SWEEP / "s10" / "sweep.toml")
