@@ -222,3 +222,24 @@ def test_s10_candidates_are_the_default_with_their_ideas(name, change):
     assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
     sweep = load_sweep(SWEEP / "s10" / "sweep.toml")
     assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+
+
+def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
+    """s13 (docs/runs/recipe_sweep/s13/, prepared for the GPU): today's default with seeds 2 and 3, and s10's r17 (the
+    stride split with the energy curriculum) as overrides of today's default, which is r14."""
+    import tasks
+    from hopnewton.tools.sweep import load_sweep
+
+    sweep = load_sweep(SWEEP / "s13" / "sweep.toml")
+    assert {(x.name, x.seed) for x in sweep.candidates} == {
+        ("default_s2", 2),
+        ("default_s3", 3),
+        ("e17_energy_s2", 2),
+        ("e17_energy_s3", 3),
+    }
+    default = next(x for x in sweep.candidates if x.group == "default")
+    assert default.task_file == REPO_ROOT / "tasks" / "hop_forward.py" and not default.overrides
+    energy = next(x for x in sweep.candidates if x.group == "e17_energy")
+    cfg, _ = tasks.load("hop_forward", energy.overrides)
+    r17 = _load(SWEEP / "s10" / "candidates" / "r17_stride_energy.py").env_config()
+    assert to_jsonable(cfg) == to_jsonable(r17)
