@@ -1,7 +1,7 @@
 """Behaviour cloning of the power floor's hops into a ``hop_forward`` actor: issue 28's warm-start candidate.
 
     python -m studies.bc.floor_bc --out DIR/bc_floor.pt [--hops 1] [--epochs 2000] [--std 0.46] [--seed 0]
-        [--critic-from CKPT] [--table FLOOR_JSON] [--overwrite]
+        [--start-from CKPT] [--table FLOOR_JSON] [--overwrite]
 
 Data (``floor_data``): every feasible cell of the floor table (docs/optimal_floor.json, the package's copy) replayed
 open loop in the main simulator (``ApexHopper``: ``HopperSim`` through the env's motor kernel at the env's 10 ms
@@ -12,14 +12,17 @@ and the cell's command, v_x,cmd and z_tgt = the cell's apex height) and the acti
 hop drifts off its orbit after one period and falls in the second in 9 of the 14 cells (docs/OPTIMAL.md), so the
 default is the first period only; later ones pair the drifted states with the orbit's phase-indexed throttles.
 
-Clone (``clone``): the task's rsl-rl actor (``tasks.load("hop_forward")``'s PPO config), its observation normalizer
-set to the data's mean and variance with a count of ``normalizer_count`` (default: that of ``models/hop_in_place``,
-280 x 4096 x 24, so that PPO moves it as slowly as it moves the CPU default's start), its mean fitted by Adam on the
-mean squared action error, its std set to ``std`` (default: about ``hop_in_place``'s, 0.46). The critic is
-``critic_from``'s (default ``models/hop_in_place/model_279.pt``, the CPU default's start), so a PPO run from the
-clone differs from the CPU default only in the actor. Saved as an rsl-rl checkpoint that ``scripts/train.py
---init-from`` loads, with a ``config.json`` beside it (the task's, as a training run writes it) so that
-``scripts/evaluate.py --checkpoint`` runs it too (docs/runs/recipe_sweep/s12/).
+Clone (``clone``): the task's rsl-rl actor (``tasks.load("hop_forward")``'s PPO config) with the observation
+normalizer and the critic of ``start_from`` (default ``models/hop_in_place/model_279.pt``, the CPU default's start),
+its mean fitted by Adam on the mean squared action error, its std set to ``std`` (default: about ``hop_in_place``'s,
+0.46). So a PPO run from the clone differs from the CPU default only in the actor's weights. The normalizer is
+hop_in_place's, not the data's: the floor's hops are planar, so roll, yaw and the lateral speed never vary in the
+data, and a normalizer of the data's own statistics would divide those inputs by its epsilon (1e-2), a hundredfold
+gain on any lateral motion PPO meets (the first clone of s12 had that defect).
+
+Saved as an rsl-rl checkpoint that ``scripts/train.py --init-from`` loads, with a ``config.json`` beside it (the
+task's, as a training run writes it) so that ``scripts/evaluate.py --checkpoint`` runs it too
+(docs/runs/recipe_sweep/s12/).
 """
 
 from __future__ import annotations
@@ -31,12 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hopnewton import REPO_ROOT
 from hopnewton.env.observations import observations_np
 from hopnewton.util.config_tree import to_jsonable
 
-HOP_IN_PLACE = "models/hop_in_place/model_279.pt"
-HOP_IN_PLACE_COUNT = 280 * 4096 * 24
-"""The observation normalizer's sample count in ``models/hop_in_place`` (its 280 GPU iterations)."""
+HOP_IN_PLACE = str(REPO_ROOT / "models" / "hop_in_place" / "model_279.pt")
 
 
 def floor_cells(table: dict) -> list:
@@ -66,6 +68,7 @@ def floor_data(cells: list, hops: int = 1, device: str = "cpu") -> dict:
     z_tgt = np.array([c.z_m for c in cells])
     prev = np.stack([ui[-1] for ui in u])  # periodic: the step before the apex is the period's last
     live = np.ones(n, bool)
+    fell = np.zeros(n, bool)
     out = {k: [] for k in ("obs", "actions", "cell", "phase", "hop")}
     sim = hopper.sim
     for k in range(int(steps.max())):
@@ -93,10 +96,11 @@ def floor_data(cells: list, hops: int = 1, device: str = "cpu") -> dict:
         for _ in range(CONTROL_MS):
             hopper.advance()
             quat, pos = sim.quat_w.numpy(), sim.pos_w.numpy()
-            live &= ~np.array([_fell(quat[i], float(pos[i, 2])) for i in range(n)])
+            fell |= live & np.array([_fell(quat[i], float(pos[i, 2])) for i in range(n)])
+            live &= ~fell
         prev = now
     data = {k: np.concatenate(v) for k, v in out.items()}
-    data["fell"] = np.bincount(data["cell"], minlength=n) < steps  # stopped before its last step
+    data["fell"] = fell
     return data
 
 
@@ -105,8 +109,7 @@ def clone(
     epochs: int = 2000,
     lr: float = 1e-3,
     std: float = 0.46,
-    normalizer_count: int = HOP_IN_PLACE_COUNT,
-    critic_from: str | None = HOP_IN_PLACE,
+    start_from: str = HOP_IN_PLACE,
     seed: int = 0,
     log=print,
 ):
@@ -123,22 +126,18 @@ def clone(
     env_cfg.num_envs, env_cfg.device = 1, "cpu"
     runner = build_runner(HopEnv(env_cfg), ppo_cfg, "cpu")
     actor, critic = runner.alg.actor, runner.alg.critic
-    if critic_from:
-        ckpt = torch.load(critic_from, map_location="cpu", weights_only=False)
-        critic.load_state_dict(ckpt["critic_state_dict"])
+    start = torch.load(start_from, map_location="cpu", weights_only=False)
+    critic.load_state_dict(start["critic_state_dict"])
+    prefix = "obs_normalizer."
+    actor.obs_normalizer.load_state_dict(
+        {k[len(prefix) :]: v for k, v in start["actor_state_dict"].items() if k.startswith(prefix)}
+    )
+    with torch.no_grad():
+        actor.distribution.log_std_param.fill_(float(np.log(std)))
     obs = torch.as_tensor(data["obs"], dtype=torch.float32)
     target = torch.as_tensor(data["actions"], dtype=torch.float32)
-    norm = actor.obs_normalizer
-    with torch.no_grad():
-        var = obs.var(dim=0, unbiased=False, keepdim=True)
-        norm._mean.copy_(obs.mean(dim=0, keepdim=True))
-        norm._var.copy_(var)
-        norm._std.copy_(var.sqrt())
-        norm.count.fill_(int(normalizer_count))
-        actor.distribution.log_std_param.fill_(float(np.log(std)))
     opt = torch.optim.Adam(actor.mlp.parameters(), lr=lr)
-    x = norm(obs)
-    loss = torch.tensor(float("nan"))
+    x = actor.obs_normalizer(obs)
     for epoch in range(epochs):
         opt.zero_grad()
         loss = torch.mean((actor.mlp(x) - target) ** 2)
@@ -181,8 +180,8 @@ class BCArgs:
     """The actor's action std (models/hop_in_place's is about 0.46)."""
     seed: int = 0
     """Torch seed of the actor's initial weights."""
-    critic_from: str = HOP_IN_PLACE
-    """Checkpoint whose critic the clone keeps ('' for a fresh one)."""
+    start_from: str = HOP_IN_PLACE
+    """Checkpoint whose critic and observation normalizer the clone takes (default models/hop_in_place's)."""
     overwrite: bool = False
     """Replace --out."""
 
@@ -202,7 +201,7 @@ def parse_args(argv: list[str] | None = None) -> BCArgs:
         raise BCError(f"--out {args.out} exists; pass --overwrite to replace it")
     if args.out.is_dir():
         raise BCError(f"--out {args.out} is a folder, not a checkpoint path")
-    for flag, path in (("--critic-from", args.critic_from), ("--table", args.table)):
+    for flag, path in (("--start-from", args.start_from), ("--table", args.table)):
         if path and not Path(path).is_file():
             raise BCError(f"{flag} {path}: no such file")
     return args
@@ -220,7 +219,7 @@ def build(args: BCArgs, log=print) -> None:
     data = floor_data(cells, args.hops)
     fell = [(c.vx_cmd_m_s, c.z_m) for c, f in zip(cells, data["fell"], strict=True) if f]
     log(f"[bc] {len(cells)} cells x {args.hops} hops: {len(data['obs'])} samples; cells that fell: {fell or 'none'}")
-    runner, mse = clone(data, args.epochs, std=args.std, critic_from=args.critic_from or None, seed=args.seed, log=log)
+    runner, mse = clone(data, args.epochs, std=args.std, start_from=args.start_from, seed=args.seed, log=log)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     runner.save(str(args.out), {"bc": {"samples": len(data["obs"]), "mse": mse, "args": to_jsonable(args)}})
     (args.out.parent / "config.json").write_text(json.dumps(run_config(), indent=2))

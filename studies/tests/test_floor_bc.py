@@ -22,7 +22,9 @@ def cells():
     found = floor_cells(table)
     assert len(found) == sum(bool(c.get("feasible", True)) for c in table["details"])
     # two cells of the grid: in place and the headline
-    return [c for c in found if (c.vx_cmd_m_s, c.z_m) in ((0.0, 0.35), (1.5, 0.4))]
+    two = [c for c in found if (c.vx_cmd_m_s, c.z_m) in ((0.0, 0.35), (1.5, 0.4))]
+    assert len(two) == 2
+    return two
 
 
 @pytest.fixture(scope="module")
@@ -61,9 +63,9 @@ def test_the_clone_imitates_the_hops_and_loads_as_a_training_start(data, tmp_pat
     import torch
 
     from hopnewton.rl.checkpoints import build_runner, load_checkpoint
-    from studies.bc.floor_bc import HOP_IN_PLACE, HOP_IN_PLACE_COUNT, clone
+    from studies.bc.floor_bc import HOP_IN_PLACE, clone
 
-    runner, mse = clone(data, epochs=300, std=0.3, log=None)
+    runner, mse = clone(data, epochs=1000, std=0.3, log=None)
     actor = runner.alg.actor
     obs = torch.as_tensor(data["obs"], dtype=torch.float32)
     with torch.no_grad():
@@ -72,14 +74,17 @@ def test_the_clone_imitates_the_hops_and_loads_as_a_training_start(data, tmp_pat
     baseline = float(np.mean((data["actions"] - data["actions"].mean(axis=0)) ** 2))
     assert mse == pytest.approx(float(np.mean((pred - data["actions"]) ** 2)), rel=0.2)
     assert mse < 0.1 * baseline
-    norm = actor.obs_normalizer
-    assert int(norm.count) == HOP_IN_PLACE_COUNT
-    np.testing.assert_allclose(norm.mean.numpy(), data["obs"].mean(axis=0), atol=1e-5)
     np.testing.assert_allclose(actor.distribution.log_std_param.detach().numpy(), np.log(0.3), atol=1e-6)
-    # the critic is hop_in_place's
-    ref = torch.load(HOP_IN_PLACE, map_location="cpu", weights_only=False)["critic_state_dict"]
+    # the critic and the observation normalizer are hop_in_place's: the planar data never vary roll, yaw or v_y, so
+    # a normalizer of the data's statistics would scale those inputs by 1 / eps
+    start = torch.load(HOP_IN_PLACE, map_location="cpu", weights_only=False)
     for k, v in runner.alg.critic.state_dict().items():
-        torch.testing.assert_close(v, ref[k])
+        torch.testing.assert_close(v, start["critic_state_dict"][k])
+    for k, v in actor.obs_normalizer.state_dict().items():
+        torch.testing.assert_close(v, start["actor_state_dict"][f"obs_normalizer.{k}"])
+    planar = data["obs"].std(axis=0) < 1e-6
+    assert planar.sum() >= 3  # the data's constant columns (the commands are constant per cell, not over both)
+    assert (actor.obs_normalizer.std.numpy()[planar] > 0.05).all()
     # what --init-from does with it
     path = tmp_path / "bc.pt"
     runner.save(str(path))
@@ -98,7 +103,7 @@ def test_the_clone_imitates_the_hops_and_loads_as_a_training_start(data, tmp_pat
         (["--out", "OUT", "--std", "nan"], "--std must be a positive number, got nan"),
         (["--out", "OUT", "--std", "-1"], "--std must be a positive number, got -1.0"),
         (["--out", "EXISTS"], "exists; pass --overwrite to replace it"),
-        (["--out", "OUT", "--critic-from", "/nonexistent.pt"], "--critic-from /nonexistent.pt: no such file"),
+        (["--out", "OUT", "--start-from", "/nonexistent.pt"], "--start-from /nonexistent.pt: no such file"),
         (["--out", "OUT", "--table", "NOTJSON"], "not a floor table"),
         ([], "the following arguments are required: --out"),
     ],
@@ -119,3 +124,19 @@ def test_bad_input_is_one_line_and_writes_nothing(argv, message, tmp_path, capsy
     assert message in err and err.count("\n") == 1, err
     assert not (tmp_path / "new").exists()
     assert (tmp_path / "exists.pt").read_text() == "keep"
+
+
+def test_the_cli_writes_a_checkpoint_that_evaluation_and_training_take(tmp_path, capsys):
+    """``main`` end to end (a few epochs): the checkpoint and the config.json beside it are what ``load_run`` (used by
+    scripts/evaluate.py) and ``check_checkpoint`` (scripts/train.py --init-from) accept."""
+    from hopnewton.rl.checkpoints import check_checkpoint, load_run
+    from studies.bc.floor_bc import main
+
+    out = tmp_path / "bc" / "bc_floor.pt"
+    assert main(["--out", str(out), "--epochs", "5"]) == 0
+    log = capsys.readouterr().out
+    assert "14 cells x 1 hops" in log and "cells that fell: none" in log and f"wrote {out}" in log
+    ckpt, config, env_cfg = load_run(out)
+    assert config["task"] == "hop_forward" and ckpt["infos"]["bc"]["samples"] > 0
+    check_checkpoint(str(out))
+    assert main(["--out", str(out), "--epochs", "5"]) == 2  # refused: it exists
