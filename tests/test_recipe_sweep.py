@@ -238,7 +238,7 @@ def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
         ("e17_energy_s3", 3),
     }
     default = next(x for x in sweep.candidates if x.group == "default")
-    assert default.task_file == REPO_ROOT / "tasks" / "hop_forward.py" and not default.overrides
+    assert default.task_file == SWEEP / "s10" / "candidates" / "r14_stride_mix.py" and not default.overrides
     energy = next(x for x in sweep.candidates if x.group == "e17_energy")
     cfg, _ = tasks.load("hop_forward", energy.overrides)
     r17 = _load(SWEEP / "s10" / "candidates" / "r17_stride_energy.py").env_config()
