@@ -133,11 +133,7 @@ def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] 
         # a copy: the runner writes keys into its cfg (multi_gpu), which config.json must not record
         probe = build_runner(env, copy.deepcopy(ppo_cfg), env_cfg.device)
         load_checkpoint(probe, weights, env_cfg.device)
-    config = {"task": args.task, "max_iterations": iterations, "resume": args.resume}
-    config["init_from"] = portable_path(init_from) if init_from else None
-    config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
-    config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
-    config = json.loads(json.dumps(config))
+    config = run_config_dict(args.task, iterations, env_cfg, ppo_cfg, args.resume, init_from)
     cont = continuation(args.resume, start, config, env_cfg) if args.resume else None
     log_dir = None
     if rank == 0:
@@ -191,6 +187,18 @@ def train(args: TrainArgs, final_eval: Callable[[Path, str, EnvConfig], object] 
             except Exception as exc:  # the run is saved and exported; a failed look at it must not hide that
                 print(f"[hopnewton] the final evaluation failed ({first_line(exc)})", flush=True)
     return log_dir
+
+
+def run_config_dict(
+    task: str, iterations: int, env_cfg, ppo_cfg: dict, resume: str | None = None, init_from: str | None = None
+) -> dict:
+    """A run's ``config.json`` as plain JSON values: task, budget, where it started, the env (its asset path made
+    portable) and PPO configs."""
+    config = {"task": task, "max_iterations": iterations, "resume": resume}
+    config["init_from"] = portable_path(init_from) if init_from else None
+    config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
+    config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
+    return json.loads(json.dumps(config))
 
 
 def portable_path(path) -> str:

@@ -151,13 +151,9 @@ def clone(
 def run_config() -> dict:
     """The ``config.json`` of a ``hop_forward`` training run (task, env, PPO), for the clone's folder."""
     import tasks
-    from hopnewton.rl.train import portable_path
+    from hopnewton.rl.train import run_config_dict
 
-    env_cfg, ppo_cfg = tasks.load("hop_forward")
-    config = {"task": "hop_forward", "max_iterations": 0, "resume": None, "init_from": None}
-    config.update(env=to_jsonable(env_cfg), ppo=to_jsonable(ppo_cfg))
-    config["env"]["sim"]["asset"] = portable_path(env_cfg.sim.asset)
-    return config
+    return run_config_dict("hop_forward", 0, *tasks.load("hop_forward"))
 
 
 class BCError(ValueError):
