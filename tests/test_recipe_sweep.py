@@ -225,7 +225,7 @@ def test_s10_candidates_are_the_default_with_their_ideas(name, change):
 
 
 def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
-    """s13 (docs/runs/recipe_sweep/s13/, prepared for the GPU): today's default with seeds 2 and 3, and s10's r17 (the
+    """s13 (docs/runs/recipe_sweep/s13/, run on one H100): today's default with seeds 2 and 3, and s10's r17 (the
     stride split with the energy curriculum) as overrides of today's default, which is r14."""
     import tasks
     from hopnewton.tools.sweep import load_sweep
@@ -243,3 +243,25 @@ def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
     cfg, _ = tasks.load("hop_forward", energy.overrides)
     r17 = _load(SWEEP / "s10" / "candidates" / "r17_stride_energy.py").env_config()
     assert to_jsonable(cfg) == to_jsonable(r17)
+
+
+def test_s14_warm_check_changes_one_reward_field_from_two_gpu_policies():
+    """s14's CPU pre-check (docs/runs/recipe_sweep/s14/): s10's warm instrument (fixed learning rate 1e-4, the bound at
+    2 m/s) on r14's file, from the committed policy or s13's e17 seed 2, each candidate its control plus at most one
+    reward field."""
+    import tasks
+    from hopnewton.tools.sweep import load_sweep
+
+    sweep = load_sweep(SWEEP / "s14" / "warm.toml")
+    instrument = ["env.curriculum.start_vx=2.0", "ppo.algorithm.learning_rate=1e-4", "ppo.algorithm.schedule=fixed"]
+    starts = {}
+    for c in sweep.candidates:
+        assert c.task_file == SWEEP / "s10" / "candidates" / "r14_stride_mix.py"
+        init = [o for o in c.overrides if o.startswith("--init-from=")]
+        assert len(init) == 1 and c.overrides[1:4] == instrument
+        starts.setdefault(init[0], []).append(c)
+        extra = [o for o in c.overrides if o not in init + instrument]
+        assert len(extra) <= 1 and all(o.startswith("env.reward.") for o in extra)
+        tasks.load("hop_forward", extra)  # the override names a real field
+    assert sorted(starts) == ["--init-from=/tmp/e17_s2.pt", "--init-from=/tmp/r14_s0.pt"]
+    assert all(any(len(c.overrides) == 4 for c in group) for group in starts.values())  # each start has its control
