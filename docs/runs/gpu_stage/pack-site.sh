@@ -5,13 +5,14 @@
 # among them (pack-wheels.sh's list lacks it: ../shared/gpu/pack-wheels.sh .gpuwheels tyro==1.0.17
 # docstring-parser==0.18.0 typeguard==4.7.0, pure-Python wheels; typing-extensions is on the host with torch):
 #
-#   bash docs/runs/gpu_stage/pack-site.sh [DEST] [PART_MIB]
+#   bash docs/runs/gpu_stage/pack-site.sh [DEST] [PART_SIZE]     (MiB, or split's SIZE with its unit: 33024K)
 #
 # The wheels are unzipped (what `pip install --target` does for these, which have no .data folders), their test
 # suites, examples and MuJoCo's experimental studio dropped (nothing at run time imports them), the folder packed
 # with xz -9 and split into DEST/s0, DEST/s1, ... On the host, install-site.sh unpacks the parts into /tmp/site.
 set -euo pipefail
-dest=${1:-.gpuwheels} mib=${2:-36}
+dest=${1:-.gpuwheels} size=${2:-36}
+[[ $size =~ ^[0-9]+$ ]] && size=${size}M
 work=$(mktemp -d)
 mkdir -p "$work/whl" "$work/site"
 cat "$dest"/p*/part* | tar -x -C "$work/whl"
@@ -20,7 +21,7 @@ if ls -d "$work"/site/*.data >/dev/null 2>&1; then echo "a wheel has a .data fol
 rm -rf "$work"/site/{mujoco/experimental,warp/tests,warp/examples,newton/tests,mujoco_warp/test_data}
 rm -rf "$dest"/s[0-9]*
 tar -C "$work/site" -c . | xz -T2 -9 > "$work/site.tar.xz"
-split -b "${mib}M" -d -a 1 "$work/site.tar.xz" "$dest/spart"
+split -b "$size" -d -a 1 "$work/site.tar.xz" "$dest/spart"
 n=0
 for p in "$dest"/spart*; do mkdir -p "$dest/s$n"; mv "$p" "$dest/s$n/"; n=$((n + 1)); done
 rm -rf "$work"
