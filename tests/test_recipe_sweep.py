@@ -245,14 +245,15 @@ def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
     assert to_jsonable(cfg) == to_jsonable(r17)
 
 
-def test_s14_warm_check_changes_one_reward_field_from_two_gpu_policies():
+@pytest.mark.parametrize("spec", ["warm.toml", "warm_s1.toml"])
+def test_s14_warm_check_changes_one_reward_field_from_two_gpu_policies(spec):
     """s14's CPU pre-check (docs/runs/recipe_sweep/s14/): s10's warm instrument (fixed learning rate 1e-4, the bound at
     2 m/s) on r14's file, from the committed policy or s13's e17 seed 2, each candidate its control plus at most one
-    reward field."""
+    reward field; warm_s1.toml is seed 1 of the same."""
     import tasks
     from hopnewton.tools.sweep import load_sweep
 
-    sweep = load_sweep(SWEEP / "s14" / "warm.toml")
+    sweep = load_sweep(SWEEP / "s14" / spec)
     instrument = ["env.curriculum.start_vx=2.0", "ppo.algorithm.learning_rate=1e-4", "ppo.algorithm.schedule=fixed"]
     starts = {}
     for c in sweep.candidates:
@@ -265,3 +266,23 @@ def test_s14_warm_check_changes_one_reward_field_from_two_gpu_policies():
         tasks.load("hop_forward", extra)  # the override names a real field
     assert sorted(starts) == ["--init-from=/tmp/e17_s2.pt", "--init-from=/tmp/r14_s0.pt"]
     assert all(any(len(c.overrides) == 4 for c in group) for group in starts.values())  # each start has its control
+
+
+S15 = {"r19_velerr": {"reward.w_vel_err": 2.0}}
+S15["r20_energy_velerr"] = S15["r19_velerr"] | S10["r16_energy"]
+
+
+@pytest.mark.parametrize(("name", "change"), S15.items(), ids=list(S15))
+def test_s15_candidates_are_todays_default_with_the_linear_speed_cost(name, change):
+    """s15 (docs/runs/recipe_sweep/s15/, prepared for the GPU) adds the linear speed-error cost that s14's warm checks
+    favoured to today's default (r14), alone and with the energy curriculum: drop-in task files, two seeds."""
+    from hopnewton.tools.sweep import load_sweep
+
+    c = _load(SWEEP / "s15" / "candidates" / f"{name}.py")
+    cfg = c.env_config()
+    cfg.validate()
+    assert _changed(cfg, hop_forward.env_config()) == change
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
+    sweep = load_sweep(SWEEP / "s15" / "sweep.toml")
+    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
