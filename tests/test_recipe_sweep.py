@@ -272,6 +272,18 @@ S15 = {"r19_velerr": {"reward.w_vel_err": 2.0}}
 S15["r20_energy_velerr"] = S15["r19_velerr"] | S10["r16_energy"]
 
 
+def test_s15_gpu_continuation_is_s14s_pair_from_e17():
+    """s15/finetune.toml runs s14's k3 and k4 (the control and the linear cost from e17's seed 2) on the GPU: the same
+    overrides on the same task file."""
+    from hopnewton.tools.sweep import load_sweep
+
+    ft = {c.name: c for c in load_sweep(SWEEP / "s15" / "finetune.toml").candidates}
+    warm = {c.name: c for c in load_sweep(SWEEP / "s14" / "warm.toml").candidates}
+    assert sorted(ft) == ["g0_e17", "g1_e17_velerr"]
+    for g, k in [("g0_e17", "k3_e17"), ("g1_e17_velerr", "k4_e17_velerr")]:
+        assert (ft[g].task_file, ft[g].overrides) == (warm[k].task_file, warm[k].overrides)
+
+
 @pytest.mark.parametrize(("name", "change"), S15.items(), ids=list(S15))
 def test_s15_candidates_are_todays_default_with_the_linear_speed_cost(name, change):
     """s15 (docs/runs/recipe_sweep/s15/, prepared for the GPU) adds the linear speed-error cost that s14's warm checks
