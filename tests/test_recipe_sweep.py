@@ -245,11 +245,11 @@ def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
     assert to_jsonable(cfg) == to_jsonable(r17)
 
 
-@pytest.mark.parametrize("spec", ["warm.toml", "warm_s1.toml"])
+@pytest.mark.parametrize("spec", ["warm.toml", "warm_s1.toml", "warm_s2.toml"])
 def test_s14_warm_check_changes_one_reward_field_from_two_gpu_policies(spec):
     """s14's CPU pre-check (docs/runs/recipe_sweep/s14/): s10's warm instrument (fixed learning rate 1e-4, the bound at
     2 m/s) on r14's file, from the committed policy or s13's e17 seed 2, each candidate its control plus at most one
-    reward field; warm_s1.toml is seed 1 of the same."""
+    reward field; warm_s1.toml and warm_s2.toml are seeds 1 and 2 of the same."""
     import tasks
     from hopnewton.tools.sweep import load_sweep
 
