@@ -14,8 +14,8 @@ def ablation_base() -> EnvConfig:
 
 def env_config() -> EnvConfig:
     """Today's default (s10's r14) with the linear speed-error cost (``w_vel_err`` 2 per m/s): its slope does not
-    vanish at the command as the kernels' do. In s14's CPU warm checks (two seeds each) it met 9.5 and 11.5 of 15
-    cells on the mean where the same continuation without it met 8.0 and 8.5 (from the committed policy and from
+    vanish at the command as the kernels' do. In s14's CPU warm checks (three seeds each) it met 10.3 and 11.0 of 15
+    cells on the mean where the same continuation without it met 8.7 and 8.7 (from the committed policy and from
     s13's e17 seed 2)."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True

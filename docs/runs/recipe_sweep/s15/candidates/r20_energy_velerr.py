@@ -16,7 +16,7 @@ def env_config() -> EnvConfig:
     """r19 (today's default, s10's r14, with the linear speed-error cost ``w_vel_err`` 2 per m/s) with s13's energy
     curriculum (the waste weight at 0.5 until the bound is within 0.5 m/s of 2 m/s, then ramped to 1.0 over 200
     iterations): s13's e17 seed 2 was the first policy under 2 W tracking the headline (1.69 W) but ran 0.13-0.16
-    m/s slow in four cells; s14's warm checks from it with the linear cost met 12 and 11 cells at 2.08 and 1.70 W."""
+    m/s slow in four cells; s14's warm checks from it with the linear cost met 12, 11 and 10 cells at 1.70-2.08 W."""
     cfg = ablation_base()
     cfg.curriculum.enabled = True
     cfg.curriculum.start_vx = 0.5
