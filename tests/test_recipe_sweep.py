@@ -272,6 +272,21 @@ S15 = {"r19_velerr": {"reward.w_vel_err": 2.0}}
 S15["r20_energy_velerr"] = S15["r19_velerr"] | S10["r16_energy"]
 
 
+def test_s14_weight_check_is_k4_at_other_weights():
+    """s14/weight.toml: k4 (the linear cost from e17's seed 2) with w_vel_err 1 and 4 instead of 2, two seeds."""
+    from hopnewton.tools.sweep import load_sweep
+
+    k4 = next(c for c in load_sweep(SWEEP / "s14" / "warm.toml").candidates if c.name == "k4_e17_velerr")
+    runs = load_sweep(SWEEP / "s14" / "weight.toml").candidates
+    assert {(c.name, c.seed) for c in runs} == {
+        (f"{n}_s{k}", k) for n in ("k5_e17_velerr1", "k6_e17_velerr4") for k in (0, 1)
+    }
+    for c in runs:
+        weight = "1.0" if c.group == "k5_e17_velerr1" else "4.0"
+        assert c.task_file == k4.task_file
+        assert c.overrides == [o.replace("w_vel_err=2.0", f"w_vel_err={weight}") for o in k4.overrides]
+
+
 def test_s15_gpu_continuation_is_s14s_pair_from_e17():
     """s15/finetune.toml runs s14's k3 and k4 (the control and the linear cost from e17's seed 2) on the GPU: the same
     overrides on the same task file."""
