@@ -38,6 +38,23 @@ def _changed(cfg, base) -> dict:
     return {k: v for k, v in a.items() if v != b.get(k, object())}
 
 
+def _check_candidate(sweep_dir: str, name: str, change: dict, base):
+    """``sweep_dir``'s candidate ``name`` is a drop-in task file: a valid config that differs from ``base`` (an
+    EnvConfig) in ``change`` only, today's budget, PPO config and ablation base, listed in the spec with seeds 0 and 1.
+    Returns the spec."""
+    from hopnewton.tools.sweep import load_sweep
+
+    c = _load(SWEEP / sweep_dir / "candidates" / f"{name}.py")
+    cfg = c.env_config()
+    cfg.validate()
+    assert _changed(cfg, base) == change
+    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
+    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
+    sweep = load_sweep(SWEEP / sweep_dir / "sweep.toml")
+    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+    return sweep
+
+
 def test_the_sweep_spec_names_every_candidate():
     from hopnewton.tools.sweep import load_sweep
 
@@ -143,19 +160,9 @@ def test_s5_overrides_apply_to_the_default():
 def test_s6_candidates_are_the_default_with_one_change(name, change):
     """s6 (docs/runs/recipe_sweep/s6/) tests two ways of making the default track at speed: each is a drop-in task
     file with one field changed and the default's budget, listed in the spec with two seeds."""
-    from hopnewton.tools.sweep import load_sweep
-
-    c = _load(SWEEP / "s6" / "candidates" / f"{name}.py")
-    cfg = c.env_config()
-    cfg.validate()
     base = _s6_winner().env_config()
     base.curriculum.max_vx_bias = 0.1  # the default that s6 ran against (s4's r4_1200)
-    assert _changed(cfg, base) == change
-    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
-    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
-    sweep = load_sweep(SWEEP / "s6" / "sweep.toml")
-    assert sweep.seeds == (0, 1)
-    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+    assert _check_candidate("s6", name, change, base).seeds == (0, 1)
 
 
 def _s6_winner():
@@ -187,14 +194,7 @@ def test_s8_s9_candidates_are_the_default_with_one_change(sweep_dir, name, chang
     """s8 doubles the tracking weight of the default of their day (s6's winner), s9 raises its waste weight
     (docs/runs/recipe_sweep/s8/, s9/): each a drop-in task file with one field changed and the default's budget, with
     two seeds."""
-    from hopnewton.tools.sweep import load_sweep
-
-    c = _load(SWEEP / sweep_dir / "candidates" / f"{name}.py")
-    cfg = c.env_config()
-    cfg.validate()
-    assert _changed(cfg, _s6_winner().env_config()) == change
-    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
-    sweep = load_sweep(SWEEP / sweep_dir / "sweep.toml")
+    sweep = _check_candidate(sweep_dir, name, change, _s6_winner().env_config())
     assert {(x.name, x.seed) for x in sweep.candidates} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
 
 
@@ -212,16 +212,7 @@ def test_s10_candidates_are_the_default_with_their_ideas(name, change):
     """s10 tries the stride-averaged tracking term (two splits of the tracking weight), the energy curriculum, (r17)
     both, and (r18) apex targets from 0.30 m on the default of their day, s6's winner (docs/runs/recipe_sweep/s10/):
     each a drop-in task file with only those changes, the default's budget, two seeds."""
-    from hopnewton.tools.sweep import load_sweep
-
-    c = _load(SWEEP / "s10" / "candidates" / f"{name}.py")
-    cfg = c.env_config()
-    cfg.validate()
-    assert _changed(cfg, _s6_winner().env_config()) == change
-    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
-    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
-    sweep = load_sweep(SWEEP / "s10" / "sweep.toml")
-    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+    _check_candidate("s10", name, change, _s6_winner().env_config())
 
 
 def test_s13_is_the_default_with_two_more_seeds_and_the_energy_curriculum():
@@ -303,13 +294,4 @@ def test_s15_gpu_continuation_is_s14s_pair_from_e17():
 def test_s15_candidates_are_todays_default_with_the_linear_speed_cost(name, change):
     """s15 (docs/runs/recipe_sweep/s15/, prepared for the GPU) adds the linear speed-error cost that s14's warm checks
     favoured to today's default (r14), alone and with the energy curriculum: drop-in task files, two seeds."""
-    from hopnewton.tools.sweep import load_sweep
-
-    c = _load(SWEEP / "s15" / "candidates" / f"{name}.py")
-    cfg = c.env_config()
-    cfg.validate()
-    assert _changed(cfg, hop_forward.env_config()) == change
-    assert c.budget() == hop_forward.budget() and c.ppo_config() == hop_forward.ppo_config()
-    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
-    sweep = load_sweep(SWEEP / "s15" / "sweep.toml")
-    assert {(x.name, x.seed) for x in sweep.candidates if x.group == name} == {(f"{name}_s0", 0), (f"{name}_s1", 1)}
+    _check_candidate("s15", name, change, hop_forward.env_config())
