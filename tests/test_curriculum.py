@@ -198,6 +198,51 @@ def test_energy_curriculum_ramp_starts_at_its_margin_below_the_top_and_is_off_by
     assert off.waste_scale_now() == 1.0  # the curriculum off (as in every evaluation): the full waste weight
 
 
+def test_linear_speed_cost_waits_for_the_bound_then_stays_on():
+    """``vel_err_from_vx``: the factor on w_vel_err is 0 until the bound reaches it, then 1 for good (and on resume);
+    1 from the start with the field at 0 or the curriculum off."""
+    t = _tracker(vel_err_from_vx=1.0)
+    seen = [(t.vx_cmd_max, float(t.vel_err_scale[0]))]
+    while t.vx_cmd_max < 2.0:
+        _feed(t, 4)
+        seen.append((t.vx_cmd_max, float(t.vel_err_scale[0])))
+    assert [s for _, s in seen] == [0.0 if b < 1.0 - 1e-6 else 1.0 for b, _ in seen]
+    assert seen[0] == (0.25, 0.0) and seen[-1] == (2.0, 1.0) and {s for _, s in seen} == {0.0, 1.0}
+    _feed(t, 8, vx_error=0.5)  # no promotion now, and the bound never falls: still on
+    assert float(t.vel_err_scale[0]) == 1.0
+    resumed = _tracker(vel_err_from_vx=1.0)
+    resumed.load_state_dict({"vx_cmd_max": 1.25, "promotions": 4})
+    assert float(resumed.vel_err_scale[0]) == 1.0
+    resumed.load_state_dict({"vx_cmd_max": 0.75, "promotions": 2})
+    assert float(resumed.vel_err_scale[0]) == 0.0
+    assert float(_tracker().vel_err_scale[0]) == 1.0  # the field at 0: on from the start
+    off = CurriculumTracker(CommandCurriculum(vel_err_from_vx=1.0), (0.0, 2.0), DT, 500, torch.zeros(1))
+    assert off.vel_err_scale_now() == 1.0  # the curriculum off (as in every evaluation)
+
+
+def test_env_reward_sees_the_vel_err_gate():
+    """The gate reaches the captured step through its device array: while the bound is below vel_err_from_vx the
+    reward lacks w_vel_err's share; once the tracker has set it the reward has it again."""
+    from hopnewton.env.rewards import VEL_ERR
+
+    curriculum = CommandCurriculum(enabled=True, start_vx=0.5, vel_err_from_vx=1.0)
+    cfg = EnvConfig(num_envs=8, seed=3, curriculum=curriculum)
+    cfg.randomization.enabled = False
+    cfg.reward.w_vel_err = 2.0
+    env = HopEnv(cfg)
+    assert float(env.curriculum.vel_err_scale[0]) == 0.0
+    weights = torch.tensor(list(cfg.reward.weights().values()))
+    for bound in (0.5, 1.0):
+        env.curriculum.load_state_dict({"vx_cmd_max": bound, "promotions": 0})
+        _, reward, _, extras = env.step(torch.full((8, 4), 0.5))
+        assert float(extras["log"]["Curriculum/vel_err_scale"]) == (0.0 if bound < 1.0 else 1.0)
+        terms = torch.as_tensor(env.terms.numpy())
+        w = weights.clone()
+        w[VEL_ERR] *= 0.0 if bound < 1.0 else 1.0
+        assert terms[:, VEL_ERR].abs().min() > 0.0  # the commands are off the speed: the cost is not 0
+        torch.testing.assert_close(reward, terms @ w, rtol=1e-5, atol=1e-4)
+
+
 @pytest.mark.parametrize("bad", [{"waste_start_scale": 1.5}, {"waste_ramp_margin_vx": -0.1}, {"waste_ramp_steps": 0}])
 def test_bad_energy_curriculum_config(bad):
     with pytest.raises(ValueError, match="curriculum.waste"):

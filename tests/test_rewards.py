@@ -369,11 +369,13 @@ def test_linear_speed_error_term(seed):
 
 
 @pytest.mark.parametrize("scale", [0.0, 0.35, 1.0])
-def test_waste_scale_scales_only_the_waste_weight(scale):
-    """The energy curriculum's factor (a device array the captured step reads) multiplies w_waste in the reward;
-    the terms stay unweighted. Kernel and float64 reference agree."""
+@pytest.mark.parametrize("term", ["waste", "vel_err"])
+def test_curriculum_scale_scales_only_its_weight(term, scale):
+    """The curricula's factors (device arrays the captured step reads: the energy curriculum's on w_waste, the
+    command curriculum's on w_vel_err) multiply their weight in the reward; the terms stay unweighted. Kernel and
+    float64 reference agree."""
     inputs = random_inputs(np.random.default_rng(5), 64)
-    cfg = RewardConfig(w_waste=1.0)
+    cfg = RewardConfig(w_waste=1.0, w_vel_err=2.0)
     arrays_terms, _ = run_kernel(inputs, cfg)
     f32 = as_float32(inputs)
     dtypes = {"pos_w": wp.vec3, "quat_w": wp.quat, "lin_vel_w": wp.vec3, "ang_vel_w": wp.vec3}
@@ -381,16 +383,17 @@ def test_waste_scale_scales_only_the_waste_weight(scale):
     arrays = {k: wp.array(v, dtype=dtypes.get(k, wp.float32), device=DEVICE) for k, v in f32.items()}
     terms = wp.zeros((64, NUM_TERMS), dtype=wp.float32, device=DEVICE)
     reward = wp.zeros(64, dtype=wp.float32, device=DEVICE)
-    factor = wp.array([scale], dtype=wp.float32, device=DEVICE)
+    factor = {f"{term}_scale": wp.array([scale], dtype=wp.float32, device=DEVICE)}
     weights = rewards.reward_weights(cfg, F_MAX, G)
-    rewards.reward_terms(**arrays, weights=weights, terms_out=terms, reward_out=reward, waste_scale=factor)
+    rewards.reward_terms(**arrays, weights=weights, terms_out=terms, reward_out=reward, **factor)
     np.testing.assert_array_equal(terms.numpy(), arrays_terms)
-    terms_ref, reward_ref = rewards.reward_terms_np(**f32, cfg=cfg, f_max_n=F_MAX, g=G, waste_scale=scale)
+    terms_ref, reward_ref = rewards.reward_terms_np(**f32, cfg=cfg, f_max_n=F_MAX, g=G, **{f"{term}_scale": scale})
     _, reward_full = rewards.reward_terms_np(**f32, cfg=cfg, f_max_n=F_MAX, g=G)
-    # only the waste weight changed: the difference is (scale - 1) w_waste waste, env by env
-    np.testing.assert_allclose(reward_ref - reward_full, (scale - 1.0) * terms_ref[:, COL["waste"]], atol=1e-9)
-    assert scale == 1.0 or np.all(np.abs(terms_ref[:, COL["waste"]]) > 0.0)
+    # only this weight changed: the difference is (scale - 1) w term, env by env
+    weight = cfg.weights()[term]
+    np.testing.assert_allclose(reward_ref - reward_full, (scale - 1.0) * weight * terms_ref[:, COL[term]], atol=1e-9)
+    assert scale == 1.0 or np.all(np.abs(terms_ref[:, COL[term]]) > 0.0)
     w = np.array(list(cfg.weights().values()))
-    w[COL["waste"]] *= scale
+    w[COL[term]] *= scale
     mag = np.abs(terms_ref) @ np.abs(w)
     assert np.all(np.abs(reward.numpy() - reward_ref) <= RTOL32 * mag + ATOL32)

@@ -39,6 +39,7 @@ class CommandCurriculum:
         "waste_start_scale": 1.0,
         "waste_ramp_margin_vx": 0.0,
         "waste_ramp_steps": 4800,
+        "vel_err_from_vx": 0.0,
     }
     """{field: the value that trains as before the field existed}: a saved config without the field has it."""
 
@@ -83,6 +84,13 @@ class CommandCurriculum:
     """The ramp starts once the bound is within this of the top of ``vx_cmd_range`` [m/s] (0: at the top)."""
     waste_ramp_steps: int = 4800
     """Control steps of the linear ramp from ``waste_start_scale`` to 1 (4800: 200 iterations of 24 steps)."""
+    vel_err_from_vx: float = 0.0
+    """The linear speed-error cost (``reward.w_vel_err``) is off until the bound first reaches this [m/s]; 0: on from
+    the start. From scratch on a GPU, ``w_vel_err`` 2 from the start held both seeds of sweep s15 in the falling mode
+    every run passes through early (every episode ended in a fall for all 1,200 iterations, the bound never left
+    0.5 m/s), while from a policy that hops it met more grid cells (s14). With the bound's first step (1.0 m/s) as
+    the threshold, the cost starts once the policy hops and tracks 0.5 m/s (an option beyond the paper,
+    docs/TRAINING.md)."""
 
     def validate(self) -> None:
         check_numbers(
@@ -105,12 +113,20 @@ class CurriculumTracker:
     """Device-side statistics of the top band and the promotion decision (torch; the env calls :meth:`update`
     after every step).
 
-    ``bound`` and ``waste_scale`` are one-element float32 torch views of the device arrays the env's kernels read
-    (the command bound and the energy curriculum's factor on the waste weight).
+    ``bound``, ``waste_scale`` and ``vel_err_scale`` are one-element float32 torch views of the device arrays the env's
+    kernels read (the command bound, the energy curriculum's factor on the waste weight and the 0-or-1 factor on the
+    linear speed-error cost's).
     """
 
     def __init__(
-        self, cfg: CommandCurriculum, vx_range, control_dt: float, resample_steps: int, bound, waste_scale=None
+        self,
+        cfg: CommandCurriculum,
+        vx_range,
+        control_dt: float,
+        resample_steps: int,
+        bound,
+        waste_scale=None,
+        vel_err_scale=None,
     ):
         import torch
 
@@ -123,8 +139,10 @@ class CurriculumTracker:
         self.bound = bound
         self.bound.fill_(initial_bound(cfg, vx_range))
         self.waste_scale = torch.ones_like(bound) if waste_scale is None else waste_scale
+        self.vel_err_scale = torch.ones_like(bound) if vel_err_scale is None else vel_err_scale
         self.top_steps = 0  # control steps since the bound came within waste_ramp_margin_vx of the top
         self._set_waste_scale()
+        self._set_vel_err_scale()
         # settled top-band steps, their summed |v_x error| and v_x error, their steps in contact; all env-steps and
         # their failures
         self._stats = torch.zeros(7, dtype=torch.float64, device=bound.device)
@@ -139,6 +157,11 @@ class CurriculumTracker:
     def ramps_waste(self) -> bool:
         """Whether the energy curriculum runs: the command curriculum is on and scales the waste weight below 1."""
         return self.active and self.cfg.waste_start_scale < 1.0
+
+    @property
+    def gates_vel_err(self) -> bool:
+        """Whether the linear speed-error cost waits for the bound (``vel_err_from_vx`` > 0, the curriculum on)."""
+        return self.active and self.cfg.vel_err_from_vx > 0.0
 
     @property
     def vx_cmd_max(self) -> float:
@@ -184,6 +207,16 @@ class CurriculumTracker:
     def _set_waste_scale(self) -> None:
         self.waste_scale.fill_(self.waste_scale_now())
 
+    def vel_err_scale_now(self) -> float:
+        """The factor on ``w_vel_err``: 0 while the bound is below ``vel_err_from_vx``, else 1 (1 when the curriculum
+        is off or the field is 0). The bound never falls, so the cost, once on, stays on."""
+        if not self.gates_vel_err:
+            return 1.0
+        return 1.0 if self.vx_cmd_max >= self.cfg.vel_err_from_vx - 1e-6 else 0.0
+
+    def _set_vel_err_scale(self) -> None:
+        self.vel_err_scale.fill_(self.vel_err_scale_now())
+
     def _decide(self) -> None:
         samples, err, bias, contact, env_steps, falls, touchdowns = (float(v) for v in self._stats.cpu())
         if samples < self.cfg.min_samples:
@@ -207,6 +240,8 @@ class CurriculumTracker:
         if ok and self.vx_cmd_max < self.hi:
             self.bound.fill_(min(self.vx_cmd_max + cfg.step_vx, self.hi))
             self.promotions += 1
+            if self.gates_vel_err:
+                self._set_vel_err_scale()
 
     def state_dict(self) -> dict:
         return {"vx_cmd_max": self.vx_cmd_max, "promotions": self.promotions, "top_steps": self.top_steps}
@@ -218,4 +253,5 @@ class CurriculumTracker:
             self.promotions = int(state.get("promotions", 0))
             self.top_steps = int(state.get("top_steps", 0))
             self._set_waste_scale()
+            self._set_vel_err_scale()
         self._stats.zero_()

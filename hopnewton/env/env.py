@@ -124,6 +124,7 @@ class HopEnv:
         self.counter = zeros(1, wp.int32)
         self.vx_cmd_max = zeros(1)  # the curriculum's bound on the sampled v_x_cmd (CurriculumTracker sets it)
         self.waste_scale = wp.ones(1, dtype=float, device=dev)  # the energy curriculum's factor on w_waste (ditto)
+        self.vel_err_scale = wp.ones(1, dtype=float, device=dev)  # its 0-or-1 factor on w_vel_err (ditto)
         resample_steps = int(round(cfg.command_resample_s / self.control_dt)) if cfg.command_resample_s > 0 else 0
         self.curriculum = CurriculumTracker(
             cfg.curriculum,
@@ -132,6 +133,7 @@ class HopEnv:
             resample_steps,
             wp.to_torch(self.vx_cmd_max),
             wp.to_torch(self.waste_scale),
+            wp.to_torch(self.vel_err_scale),
         )
         self.obs = zeros((n, OBS_DIM))
         self.critic_extra = zeros((n, CRITIC_EXTRA_DIM))
@@ -297,6 +299,7 @@ class HopEnv:
                 s.leg_q,
                 self._weights,
                 self.waste_scale,
+                self.vel_err_scale,
                 self.vel_stride,
             ],
             [self.terms, self.reward],
@@ -403,6 +406,8 @@ class HopEnv:
         log["Curriculum/vx_cmd_max"] = self.curriculum.bound[0].clone()
         if self.curriculum.ramps_waste:  # the energy curriculum
             log["Curriculum/waste_scale"] = self.curriculum.waste_scale[0].clone()
+        if self.curriculum.gates_vel_err:  # the linear speed-error cost waits for the bound
+            log["Curriculum/vel_err_scale"] = self.curriculum.vel_err_scale[0].clone()
         for name, value in self.curriculum.judged.items():  # what its last decision saw
             log[f"Curriculum/top_band_{name}"] = torch.tensor(value)
         return log

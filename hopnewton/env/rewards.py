@@ -42,6 +42,8 @@ TERM_NAMES: tuple[str, ...] = (
 NUM_TERMS = len(TERM_NAMES)
 WASTE = wp.constant(TERM_NAMES.index("waste"))
 """The waste term's column (the energy curriculum scales its weight)."""
+VEL_ERR = wp.constant(TERM_NAMES.index("vel_err"))
+"""The linear speed-error cost's column (the command curriculum can hold its weight at 0, ``vel_err_from_vx``)."""
 
 TermVec = wp.types.vector(length=NUM_TERMS, dtype=wp.float32)
 """One env's terms (or the weights), in ``TERM_NAMES`` order."""
@@ -291,6 +293,7 @@ def reward_terms_kernel(
     leg_q: wp.array[wp.float32],
     weights: RewardWeights,
     waste_scale: wp.array[wp.float32],
+    vel_err_scale: wp.array[wp.float32],
     vel_stride: wp.array[wp.float32],
     terms_out: wp.array2d[wp.float32],
     reward_out: wp.array[wp.float32],
@@ -302,6 +305,7 @@ def reward_terms_kernel(
     failure termination this step, 0 otherwise (also 0 on timeouts). contact (N,): foot contact flag (phase gate).
     leg_q (N,): leg compression [m] (spring energy). waste_scale (1,): the energy curriculum's factor on w_waste
     (hopnewton/env/curriculum.py; 1 without it); the terms are unweighted, so only the reward sees it.
+    vel_err_scale (1,): the command curriculum's factor on w_vel_err (0 until ``vel_err_from_vx``, else 1), likewise.
     vel_stride (N,): this step's stride term (``stride_track_kernel``).
     """
     env = wp.tid()
@@ -351,8 +355,13 @@ def reward_terms_kernel(
     )
     for k in range(NUM_TERMS):
         terms_out[env, k] = t[k]
-    # the energy curriculum scales the waste weight by waste_scale[0]
-    reward_out[env] = wp.dot(weights.w, t) + (waste_scale[0] - 1.0) * weights.w[WASTE] * waste
+    # the energy curriculum scales the waste weight by waste_scale[0], the command curriculum w_vel_err by
+    # vel_err_scale[0]
+    reward_out[env] = (
+        wp.dot(weights.w, t)
+        + (waste_scale[0] - 1.0) * weights.w[WASTE] * waste
+        + (vel_err_scale[0] - 1.0) * weights.w[VEL_ERR] * t[VEL_ERR]
+    )
 
 
 def reward_terms(
@@ -375,10 +384,14 @@ def reward_terms(
     reward_out: wp.array,
     waste_scale: wp.array | None = None,
     vel_stride: wp.array | None = None,
+    vel_err_scale: wp.array | None = None,
 ) -> None:
-    """Launch ``reward_terms_kernel`` over the N envs of ``pos_w`` (``waste_scale`` None: 1; ``vel_stride`` None: 0)."""
+    """Launch ``reward_terms_kernel`` over the N envs of ``pos_w`` (``waste_scale`` and ``vel_err_scale`` None: 1;
+    ``vel_stride`` None: 0)."""
     if waste_scale is None:
         waste_scale = wp.ones(1, dtype=wp.float32, device=pos_w.device)
+    if vel_err_scale is None:
+        vel_err_scale = wp.ones(1, dtype=wp.float32, device=pos_w.device)
     if vel_stride is None:
         vel_stride = wp.zeros(pos_w.shape[0], dtype=wp.float32, device=pos_w.device)
     wp.launch(
@@ -401,6 +414,7 @@ def reward_terms(
             leg_q,
             weights,
             waste_scale,
+            vel_err_scale,
             vel_stride,
         ],
         outputs=[terms_out, reward_out],
@@ -443,6 +457,7 @@ def reward_terms_np(
     mass_kg: float = 0.099,
     waste_scale: float = 1.0,
     vel_stride: np.ndarray | None = None,
+    vel_err_scale: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Float64 reference of ``reward_terms_kernel``; same inputs as NumPy arrays (quat_w (N, 4) in x, y, z, w order).
 
@@ -479,4 +494,5 @@ def reward_terms_np(
     terms = np.stack([by_name[name] for name in TERM_NAMES], axis=1)
     weights = np.array(list(cfg.weights().values()))
     weights[WASTE] *= waste_scale
+    weights[VEL_ERR] *= vel_err_scale
     return terms, terms @ weights
