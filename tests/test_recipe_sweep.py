@@ -295,3 +295,15 @@ def test_s15_candidates_are_todays_default_with_the_linear_speed_cost(name, chan
     """s15 (docs/runs/recipe_sweep/s15/, prepared for the GPU) adds the linear speed-error cost that s14's warm checks
     favoured to today's default (r14), alone and with the energy curriculum: drop-in task files, two seeds."""
     _check_candidate("s15", name, change, hop_forward.env_config())
+
+
+S16 = {"r21_velerr_gated": S15["r19_velerr"] | {"curriculum.vel_err_from_vx": 1.0}}
+S16["r22_energy_velerr_gated"] = S16["r21_velerr_gated"] | S10["r16_energy"]
+
+
+@pytest.mark.parametrize(("name", "change"), S16.items(), ids=list(S16))
+def test_s16_candidates_hold_the_linear_speed_cost_until_the_bound_rises(name, change):
+    """s16 (docs/runs/recipe_sweep/s16/, prepared for the GPU) is s15's pair with the linear speed-error cost held off
+    until the command bound reaches 1.0 m/s (s15's r19 and r20, with it from the start, fell or flew from scratch):
+    drop-in task files, two seeds."""
+    _check_candidate("s16", name, change, hop_forward.env_config())
