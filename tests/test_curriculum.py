@@ -243,6 +243,14 @@ def test_env_reward_sees_the_vel_err_gate():
         torch.testing.assert_close(reward, terms @ w, rtol=1e-5, atol=1e-4)
 
 
+def test_a_vel_err_gate_above_the_command_range_is_refused():
+    with pytest.raises(ValueError, match="curriculum.vel_err_from_vx .* never reaches it"):
+        EnvConfig(vx_cmd_range=(0.0, 2.0), curriculum=CommandCurriculum(enabled=True, vel_err_from_vx=2.5))
+    EnvConfig(vx_cmd_range=(0.0, 2.0), curriculum=CommandCurriculum(enabled=True, vel_err_from_vx=2.0)).validate()
+    with pytest.raises(ValueError, match="vel_err_from_vx"):  # negative, as every curriculum number
+        EnvConfig(curriculum=CommandCurriculum(enabled=True, vel_err_from_vx=-1.0))
+
+
 @pytest.mark.parametrize("bad", [{"waste_start_scale": 1.5}, {"waste_ramp_margin_vx": -0.1}, {"waste_ramp_steps": 0}])
 def test_bad_energy_curriculum_config(bad):
     with pytest.raises(ValueError, match="curriculum.waste"):

@@ -151,3 +151,8 @@ class EnvConfig:
             )
         self.randomization.validate()
         self.curriculum.validate()
+        if self.curriculum.enabled and self.curriculum.vel_err_from_vx > self.vx_cmd_range[1]:
+            raise ValueError(
+                f"curriculum.vel_err_from_vx ({self.curriculum.vel_err_from_vx!r}) is above the top of vx_cmd_range "
+                f"({self.vx_cmd_range[1]!r}): the bound never reaches it, so w_vel_err would never apply"
+            )

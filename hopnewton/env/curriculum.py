@@ -87,10 +87,10 @@ class CommandCurriculum:
     vel_err_from_vx: float = 0.0
     """The linear speed-error cost (``reward.w_vel_err``) is off until the bound first reaches this [m/s]; 0: on from
     the start. From scratch on a GPU, ``w_vel_err`` 2 from the start held both seeds of sweep s15 in the falling mode
-    every run passes through early (every episode ended in a fall for all 1,200 iterations, the bound never left
-    0.5 m/s), while from a policy that hops it met more grid cells (s14). With the bound's first step (1.0 m/s) as
-    the threshold, the cost starts once the policy hops and tracks 0.5 m/s (an option beyond the paper,
-    docs/TRAINING.md)."""
+    every run passes through early (every episode ended on the tilt limit within 0.3 s for all 1,200 iterations, the
+    bound never left 0.5 m/s), while from a policy that hops it met more grid cells (s14). With the bound's first
+    step (1.0 m/s) as the threshold, the cost starts once the policy hops and tracks 0.5 m/s (an option beyond the
+    paper, docs/TRAINING.md)."""
 
     def validate(self) -> None:
         check_numbers(
@@ -115,7 +115,7 @@ class CurriculumTracker:
 
     ``bound``, ``waste_scale`` and ``vel_err_scale`` are one-element float32 torch views of the device arrays the env's
     kernels read (the command bound, the energy curriculum's factor on the waste weight and the 0-or-1 factor on the
-    linear speed-error cost's).
+    linear speed-error cost's weight).
     """
 
     def __init__(
