@@ -397,3 +397,8 @@ def test_curriculum_scale_scales_only_its_weight(term, scale):
     w[COL[term]] *= scale
     mag = np.abs(terms_ref) @ np.abs(w)
     assert np.all(np.abs(reward.numpy() - reward_ref) <= RTOL32 * mag + ATOL32)
+    if term == "vel_err" and scale == 0.0:  # a closed gate is w_vel_err 0, bit for bit (the recipe before the gate)
+        off = wp.zeros(64, dtype=wp.float32, device=DEVICE)
+        zero = rewards.reward_weights(dataclasses.replace(cfg, w_vel_err=0.0), F_MAX, G)
+        rewards.reward_terms(**arrays, weights=zero, terms_out=terms, reward_out=off)
+        np.testing.assert_array_equal(reward.numpy(), off.numpy())

@@ -356,12 +356,12 @@ def reward_terms_kernel(
     for k in range(NUM_TERMS):
         terms_out[env, k] = t[k]
     # the energy curriculum scales the waste weight by waste_scale[0], the command curriculum w_vel_err by
-    # vel_err_scale[0]
-    reward_out[env] = (
-        wp.dot(weights.w, t)
-        + (waste_scale[0] - 1.0) * weights.w[WASTE] * waste
-        + (vel_err_scale[0] - 1.0) * weights.w[VEL_ERR] * t[VEL_ERR]
-    )
+    # vel_err_scale[0]; scaling the weights (not adding a correction) keeps a closed gate's reward bit for bit that of
+    # w_vel_err 0
+    w = weights.w
+    w[WASTE] = w[WASTE] * waste_scale[0]
+    w[VEL_ERR] = w[VEL_ERR] * vel_err_scale[0]
+    reward_out[env] = wp.dot(w, t)
 
 
 def reward_terms(
