@@ -19,10 +19,13 @@ def main(argv: list[str] | None = None) -> int:
     for path in (args.a, args.b):
         if not path.is_file():
             p.error(f"{path}: no such file")
-        runs.append(list(csv.DictReader(path.open())))
+        rows = list(csv.DictReader(path.open()))
+        if not rows or not {"iteration", "vx_cmd_max"} <= set(rows[0]):
+            p.error(f"{path}: not a training's progress.csv (no rows with iteration and vx_cmd_max)")
+        runs.append(rows)
     a, b = runs
     keys = [k for k in a[0] if k != "wall_s"]
-    differ = next((x["iteration"] for x, y in zip(a, b) if any(x[k] != y[k] for k in keys)), None)
+    differ = next((x["iteration"] for x, y in zip(a, b, strict=False) if any(x[k] != y[k] for k in keys)), None)
     print(f"{len(a)} and {len(b)} rows; first differing iteration: {differ or 'none'}")
     for name, rows in (("A", a), ("B", b)):
         start = float(rows[0]["vx_cmd_max"])
