@@ -2,6 +2,7 @@
 tasks/hop_forward.py: each builds a valid config under today's code and leaves the ablations and PPO config alone."""
 
 import importlib.util
+import json
 from pathlib import Path
 
 import pytest
@@ -307,3 +308,47 @@ def test_s16_candidates_hold_the_linear_speed_cost_until_the_bound_rises(name, c
     until the command bound reaches 1.0 m/s (s15's r19 and r20, with it from the start, fell or flew from scratch):
     drop-in task files, two seeds."""
     _check_candidate("s16", name, change, hop_forward.env_config())
+
+
+def test_s15_episode_terms_weighs_the_episode_sums_per_step(tmp_path, capsys):
+    """episode_terms.py (s15's falling-mode numbers): each term's episode sum times its weight from config.json, over
+    the episode's steps (the alive sum), at the logged step nearest each asked iteration."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from hopnewton.env.rewards import TERM_NAMES
+
+    script = _load(SWEEP / "s15" / "episode_terms.py")
+    writer = SummaryWriter(str(tmp_path / "tb"))
+    for step, steps in ((10, 20.0), (20, 40.0)):
+        for name in TERM_NAMES:
+            writer.add_scalar(f"Episode_Term/{name}", {"alive": steps, "manifold": 0.5 * steps}.get(name, 0.0), step)
+        writer.add_scalar("Episode_Term/vel_err", -0.1 * steps, step)
+        writer.add_scalar("Termination/tilt", 1.0, step)
+        writer.add_scalar("Policy/mean_std", 0.3, step)
+    writer.close()
+    events = next((tmp_path / "tb").glob("events*"))
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"env": {"reward": {"w_manifold": 6.0, "w_vel_err": 2.0, "w_alive": 0.0}}}))
+    assert script.main([str(events), str(config), "--iterations", "9", "19"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == ["iteration 10", "iteration 20"]
+    for line, steps in zip(lines, ("20.0", "40.0"), strict=True):
+        # 6 x 0.5 per step from the manifold, 2 x -0.1 from the linear cost; the zero weights are not listed
+        assert f"{steps} steps per episode" in line and "+2.80 (manifold +3.00, vel_err -0.20)" in line
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path / "missing"), str(config)])
+
+
+def test_s16_same_until_gate_finds_the_first_differing_iteration(tmp_path, capsys):
+    script = _load(SWEEP / "s16" / "same_until_gate.py")
+    head = "iteration,wall_s,mean_reward,vx_cmd_max\n"
+    a = head + "1,0.1,5.0,0.5\n2,0.2,6.0,0.52\n3,0.3,7.0,1.0\n4,0.4,8.0,1.0\n"
+    b = head + "1,0.9,5.0,0.5\n2,0.8,6.0,0.52\n3,0.7,7.0,1.0\n4,0.6,8.5,1.0\n"  # other wall clock, apart from 4
+    (tmp_path / "a.csv").write_text(a)
+    (tmp_path / "b.csv").write_text(b)
+    assert script.main([str(tmp_path / "a.csv"), str(tmp_path / "b.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "first differing iteration: 4" in out and out.count("first above 0.5 m/s at iteration 2") == 2
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path / "a.csv"), str(tmp_path / "empty.csv")])
