@@ -30,6 +30,7 @@ def _spec(tmp_path, text: str):
         ('[[candidate]]\nname = "a b"\n', "must be letters"),
         ('[[candidate]]\nname = "a"\ntask_file = "nowhere.py"\n', "does not exist"),
         ('[[candidate]]\nname = "a"\noverrides = ["env.reward.w_waste"]\n', "key=value"),
+        ('[[candidate]]\nname = "a"\noverrides = [1]\n', "key=value"),
         ('[[candidate]]\nname = "a"\nlr = 1\n', "unknown key(s) lr"),
         ('seeds = [0, 0]\n[[candidate]]\nname = "a"\n', "distinct integers"),
         ('seeds = [-1]\n[[candidate]]\nname = "a"\n', "distinct integers"),
@@ -41,6 +42,19 @@ def test_a_bad_spec_is_one_clear_error(tmp_path, text, message):
     with pytest.raises(SweepError) as exc:
         load_sweep(_spec(tmp_path, text))
     assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_train_flag_is_an_override_and_a_bad_one_fails_before_training(tmp_path):
+    """``--from-scratch`` (a flag of scripts/train.py, no ``=``) is an override; an unknown flag is refused by the
+    config check that runs before anything trains."""
+    from hopnewton.tools.sweep import check_candidate_config
+
+    sweep = load_sweep(_spec(tmp_path, '[[candidate]]\nname = "a"\noverrides = ["--from-scratch"]\n'))
+    assert sweep.candidates[0].overrides == ["--from-scratch"]
+    check_candidate_config(sweep, sweep.candidates[0], REPO_ROOT)
+    bad = load_sweep(_spec(tmp_path, '[[candidate]]\nname = "b"\noverrides = ["--from-scrach"]\n'))
+    with pytest.raises(SweepError, match="candidate b: its config does not build"):
+        check_candidate_config(bad, bad.candidates[0], REPO_ROOT)
 
 
 def test_bad_input_on_the_command_line_is_one_line(tmp_path):

@@ -7,7 +7,7 @@ A sweep is a TOML file::
     [[candidate]]
     name = "c1"
     task_file = "candidates/c1.py"        # a whole tasks/<task>.py (relative to the spec), or leave it out
-    overrides = ["env.reward.w_waste=1"]  # key=value overrides of scripts/train.py, or leave it out
+    overrides = ["env.reward.w_waste=1"]  # key=value overrides or flags (--from-scratch) of scripts/train.py
 
 An optional top-level ``seeds = [0, 1]`` trains every candidate once per seed, as ``<name>_s<seed>`` (``--seed``),
 in one shared tree, and adds a table that ranks the candidates over their seeds.
@@ -126,8 +126,8 @@ def load_sweep(path: Path) -> Sweep:
             if not task_file.is_file():
                 raise SweepError(f"candidate {name}: task_file {task_file} does not exist")
         overrides = list(c.get("overrides", []))
-        if not all(isinstance(o, str) and "=" in o for o in overrides):
-            raise SweepError(f"candidate {name}: overrides must be strings key=value")
+        if not all(isinstance(o, str) and ("=" in o or o.startswith("--")) for o in overrides):
+            raise SweepError(f"candidate {name}: overrides must be strings key=value or scripts/train.py flags --name")
         if seeds == [0]:  # one seed: the run is named as the candidate (the folders of s2-s5)
             out.append(Candidate(name, task_file, overrides))
         else:
