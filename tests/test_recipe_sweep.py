@@ -310,6 +310,26 @@ def test_s16_candidates_hold_the_linear_speed_cost_until_the_bound_rises(name, c
     _check_candidate("s16", name, change, hop_forward.env_config())
 
 
+def test_s17_candidate_is_r21_on_a_quarter_of_the_envs_for_twice_the_iterations():
+    """s17 (docs/runs/recipe_sweep/s17/, prepared for the GPU) trains s16's r21 reward and curriculum unchanged, on
+    1024 GPU envs for 2,400 iterations (r21: 4096 for 1,200); the CPU budget, the PPO config and the ablations stay."""
+    import dataclasses
+
+    from hopnewton.tools.sweep import load_sweep
+
+    r21 = _load(SWEEP / "s16" / "candidates" / "r21_velerr_gated.py")
+    c = _load(SWEEP / "s17" / "candidates" / "r23_velerr_1024envs.py")
+    cfg = c.env_config()
+    cfg.validate()
+    assert _changed(cfg, r21.env_config()) == {}
+    assert c.budget() == dataclasses.replace(hop_forward.budget(), max_iterations=2400, cuda_num_envs=1024)
+    assert c.ppo_config() == hop_forward.ppo_config()
+    assert to_jsonable(c.ablation_base()) == to_jsonable(hop_forward.ablation_base())
+    sweep = load_sweep(SWEEP / "s17" / "sweep.toml")
+    seeds = {("r23_velerr_1024envs_s0", 0), ("r23_velerr_1024envs_s1", 1)}
+    assert {(x.name, x.seed) for x in sweep.candidates} == seeds
+
+
 def test_s15_episode_terms_weighs_the_episode_sums_per_step(tmp_path, capsys):
     """episode_terms.py (s15's falling-mode numbers): each term's episode sum times its weight from config.json, over
     the episode's steps (the alive sum), at the logged step nearest each asked iteration."""
