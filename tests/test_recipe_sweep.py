@@ -330,6 +330,35 @@ def test_s17_candidate_is_r21_on_a_quarter_of_the_envs_for_twice_the_iterations(
     assert {(x.name, x.seed) for x in sweep.candidates} == seeds
 
 
+def test_s17_checkpoint_spread_tabulates_each_checkpoint_and_the_spread(tmp_path, capsys):
+    """checkpoint_spread.py: a run folder stands for its last K checkpoints by iteration (not by name); each row reads
+    that checkpoint's grid and headline metrics; the summary line gives the mean, least and most cells."""
+    script = _load(SWEEP / "s17" / "checkpoint_spread.py")
+    run = tmp_path / "run"
+    run.mkdir()
+    for it in (900, 1000, 1100, 1199):
+        (run / f"model_{it}.pt").write_bytes(b"")
+    out = tmp_path / "spread"
+    for it, cells, falls, watts in ((1000, 9, 2, 2.5), (1100, 14, 0, 2.0), (1199, 4, 1, 3.0)):
+        d = out / f"run_{it}"
+        (d / "eval_grid").mkdir(parents=True)
+        (d / "eval_headline").mkdir()
+        grid = {"grid_cells_met": cells, "grid_summary": {"cells": [{"falls": falls}, {"falls": 0}]}}
+        (d / "eval_grid" / "metrics.json").write_text(json.dumps(grid))
+        head = {"summary": {"mean_power_w": {"mean": watts}, "vx_mean": {"mean": 1.4}}}
+        (d / "eval_headline" / "metrics.json").write_text(json.dumps(head))
+    assert script.main([str(run), "--last", "3", "--out", str(out), "--no-eval"]) == 0
+    text = capsys.readouterr().out
+    assert [r["iteration"] for r in json.loads((out / "spread.json").read_text())] == [1000, 1100, 1199]
+    assert "| run | 1100 | 14 of 15 | 0 | 2.00 | 1.40 |" in text
+    assert "3 checkpoints: grid cells mean 9.0, least 4, most 14; headline power mean 2.50 W" in text
+    assert (out / "spread.md").read_text() == text
+    with pytest.raises(SystemExit):  # model_900 has no evaluation
+        script.main([str(run), "--last", "4", "--out", str(out), "--no-eval"])
+    with pytest.raises(SystemExit):
+        script.main([str(tmp_path / "missing.pt"), "--out", str(out), "--no-eval"])
+
+
 def test_s15_episode_terms_weighs_the_episode_sums_per_step(tmp_path, capsys):
     """episode_terms.py (s15's falling-mode numbers): each term's episode sum times its weight from config.json, over
     the episode's steps (the alive sum), at the logged step nearest each asked iteration."""

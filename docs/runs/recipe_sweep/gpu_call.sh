@@ -7,7 +7,8 @@
 # Trains every candidate of SPEC side by side on cuda:0 until CALL_BUDGET_S (from this script's start) less a
 # margin, each continuing its run from /tmp/sweep (a warm machine) or from a carried .gpujobs/state.tgz; with EVAL=1
 # it then evaluates and ranks them there too. Everything small and each run's last checkpoint come back in
-# $OUT/state.tgz (unpack it into the sweep's folder here), the kernel cache in $OUT/warpcache.tgz.
+# $OUT/state.tgz (unpack it into the sweep's folder here; KEEP_CKPTS=K keeps each run folder's last K checkpoints,
+# 1 by default), the kernel cache in $OUT/warpcache.tgz.
 # Write `git rev-parse --short HEAD > .gpujobs/commit` before the call: the host's copy has no .git.
 set -uo pipefail
 t0=$(date +%s)
@@ -49,12 +50,12 @@ if [ "$evals" -gt 0 ]; then
   python scripts/sweep.py "$spec" --out /tmp/sweep --device "$device" --parallel 8 --threads 2 --no-train "$@"
 fi
 tar -czf "$OUT/warpcache.tgz" -C /tmp/warpcache .
-# the last checkpoint of each run folder, and everything small
+# the last KEEP_CKPTS (default 1) checkpoints of each run folder, and everything small
 keep=$(cd /tmp/sweep && python3 -c "
-import glob, re
+import glob, re, sys
 for d in sorted(glob.glob('*/*/*/')):
-    c = glob.glob(d + 'model_*.pt')
-    if c: print(max(c, key=lambda p: int(re.findall(r'model_(\\d+)', p)[0])))")
+    c = sorted(glob.glob(d + 'model_*.pt'), key=lambda p: int(re.findall(r'model_(\\d+)', p)[0]))
+    print('\\n'.join(c[-int(sys.argv[1]):]))" "${KEEP_CKPTS:-1}" | grep .)
 tar -cf /tmp/state.tar -C /tmp/sweep --exclude='model_*.pt' --exclude=trees --exclude='trajectory.npz' . \
   && tar -rf /tmp/state.tar -C /tmp/sweep $keep && gzip -c /tmp/state.tar > "$OUT/state.tgz"
 ls -la "$OUT"
