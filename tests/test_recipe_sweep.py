@@ -332,7 +332,8 @@ def test_s17_candidate_is_r21_on_a_quarter_of_the_envs_for_twice_the_iterations(
 
 def test_s17_checkpoint_spread_tabulates_each_checkpoint_and_the_spread(tmp_path, capsys):
     """checkpoint_spread.py: a run folder stands for its last K checkpoints by iteration (not by name); each row reads
-    that checkpoint's grid and headline metrics; the summary line gives the mean, least and most cells."""
+    that checkpoint's grid and headline metrics (as the sweep's ranking reads them, sweep.evaluation_summary); the
+    summary line gives the mean, least and most cells."""
     script = _load(SWEEP / "s17" / "checkpoint_spread.py")
     run = tmp_path / "run"
     run.mkdir()
@@ -343,9 +344,10 @@ def test_s17_checkpoint_spread_tabulates_each_checkpoint_and_the_spread(tmp_path
         d = out / f"run_{it}"
         (d / "eval_grid").mkdir(parents=True)
         (d / "eval_headline").mkdir()
-        grid = {"grid_cells_met": cells, "grid_summary": {"cells": [{"falls": falls}, {"falls": 0}]}}
+        grid_cells = [{"falls": falls, "mean_power_w": 2.0}, {"falls": 0, "mean_power_w": 3.0}]
+        grid = {"grid_cells_met": cells, "grid_summary": {"cells": grid_cells}}
         (d / "eval_grid" / "metrics.json").write_text(json.dumps(grid))
-        head = {"summary": {"mean_power_w": {"mean": watts}, "vx_mean": {"mean": 1.4}}}
+        head = {"summary": {"mean_power_w": {"mean": watts}, "vx_mean": {"mean": 1.4}}, "falls": {"per_env": [0, 0]}}
         (d / "eval_headline" / "metrics.json").write_text(json.dumps(head))
     assert script.main([str(run), "--last", "3", "--out", str(out), "--no-eval"]) == 0
     text = capsys.readouterr().out

@@ -274,16 +274,14 @@ def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
-    """One row of the ranking: the candidate's evaluated checkpoint, its grid and headline results."""
-    cand_dir = out / cand.name
-    stamp = _read(cand_dir / "evaluated.json")
-    grid = _read(cand_dir / "eval_grid" / "metrics.json")
-    head = _read(cand_dir / "eval_headline" / "metrics.json")
-    if stamp is None or grid is None or head is None:
+def evaluation_summary(eval_dir: Path) -> dict | None:
+    """What the ranking reads of one checkpoint's evaluation (``eval_dir``'s ``eval_grid/`` and ``eval_headline/``,
+    as ``eval_commands`` writes them): the grid's cells met, falls and power range, the headline's means and falls;
+    None while either is missing."""
+    grid = _read(eval_dir / "eval_grid" / "metrics.json")
+    head = _read(eval_dir / "eval_headline" / "metrics.json")
+    if grid is None or head is None:
         return None
-    ckpt = cand_dir / stamp["checkpoint"]
-    record = _read(ckpt.parent / "record.json") or {}
     cells = grid["grid_summary"]["cells"]
     g = head["summary"] if "summary" in head else head
 
@@ -291,6 +289,27 @@ def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
         v = g.get(key)
         return v.get("mean") if isinstance(v, dict) else v
 
+    return {
+        "grid_cells_met": int(grid["grid_cells_met"]),
+        "grid_cells": len(cells),
+        "grid_falls": int(sum(c.get("falls", 0) for c in cells)),
+        "grid_power_w": [min(c["mean_power_w"] for c in cells), max(c["mean_power_w"] for c in cells)],
+        "headline_power_w": mean("mean_power_w"),
+        "headline_vx": mean("vx_mean"),
+        "headline_apex_error": mean("apex_height_error"),
+        "headline_falls": int(sum(head["falls"]["per_env"])),
+    }
+
+
+def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
+    """One row of the ranking: the candidate's evaluated checkpoint, its grid and headline results."""
+    cand_dir = out / cand.name
+    stamp = _read(cand_dir / "evaluated.json")
+    results = evaluation_summary(cand_dir)
+    if stamp is None or results is None:
+        return None
+    ckpt = cand_dir / stamp["checkpoint"]
+    record = _read(ckpt.parent / "record.json") or {}
     return {
         "name": cand.name,
         "candidate": cand.group,
@@ -300,14 +319,7 @@ def candidate_row(sweep: Sweep, cand: Candidate, out: Path) -> dict | None:
         "env_steps": record.get("env_steps"),
         "train_wall_s": sum(p.get("wall_clock_s", 0.0) for p in record.get("parts", [record])),
         "device": record.get("device_name", record.get("device")),
-        "grid_cells_met": int(grid["grid_cells_met"]),
-        "grid_cells": len(cells),
-        "grid_falls": int(sum(c.get("falls", 0) for c in cells)),
-        "grid_power_w": [min(c["mean_power_w"] for c in cells), max(c["mean_power_w"] for c in cells)],
-        "headline_power_w": mean("mean_power_w"),
-        "headline_vx": mean("vx_mean"),
-        "headline_apex_error": mean("apex_height_error"),
-        "headline_falls": int(sum(head["falls"]["per_env"])),
+        **results,
         "task_file": str(_inside(cand.task_file, REPO_ROOT) or cand.task_file) if cand.task_file else None,
         "overrides": cand.overrides,
         "command": record.get("command"),

@@ -16,18 +16,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-HEADLINE = ("--vx", "1.5", "--z", "0.4", "--num-envs", "16")
-
-
-def _iteration(path: Path) -> int:
-    return int(re.fullmatch(r"model_(\d+)\.pt", path.name).group(1))
+from hopnewton.rl.checkpoints import iteration
+from hopnewton.tools.sweep import SweepArgs, eval_commands, evaluation_summary
 
 
 def checkpoints(paths: list[Path], last: int) -> list[Path]:
     out = []
     for path in paths:
         if path.is_dir():
-            found = sorted(path.glob("model_*.pt"), key=_iteration)
+            found = sorted(path.glob("model_*.pt"), key=iteration)
             if not found:
                 raise SystemExit(f"error: {path} has no model_*.pt")
             out += found[-last:]
@@ -39,34 +36,16 @@ def checkpoints(paths: list[Path], last: int) -> list[Path]:
 
 
 def label(ckpt: Path) -> str:
-    return f"{ckpt.parent.name}_{_iteration(ckpt)}"
+    return f"{ckpt.parent.name}_{iteration(ckpt)}"
 
 
 def evaluate(ckpt: Path, out: Path, seed: int) -> None:
-    base = [sys.executable, "scripts/evaluate.py", "--checkpoint", str(ckpt), "--duration", "10", "--seed", str(seed)]
-    base += ["--overwrite", "--no-progress", "--no-figures"]
-    for kind, extra in (("grid", ["--grid", "--trials", "8"]), ("headline", list(HEADLINE))):
+    """The sweep's two evaluations of ``ckpt`` into ``out`` (its defaults: scripts/sweep.py's eval_commands), with
+    this evaluation seed and no grid figures; one already there is kept."""
+    for kind, cmd in eval_commands(ckpt, out, SweepArgs(spec=Path(), out=out)).items():
         if not (out / f"eval_{kind}" / "metrics.json").is_file():
-            subprocess.run([*base, *extra, "--out", str(out / f"eval_{kind}")], check=True, stdout=subprocess.DEVNULL)
-
-
-def row(ckpt: Path, out: Path) -> dict:
-    grid = json.loads((out / "eval_grid" / "metrics.json").read_text())
-    head = json.loads((out / "eval_headline" / "metrics.json").read_text())
-    h = head.get("summary", head)
-
-    def mean(key):
-        v = h.get(key)
-        return v.get("mean") if isinstance(v, dict) else v
-
-    return {
-        "checkpoint": str(ckpt),
-        "iteration": _iteration(ckpt),
-        "grid_cells_met": int(grid["grid_cells_met"]),
-        "grid_falls": int(sum(c.get("falls", 0) for c in grid["grid_summary"]["cells"])),
-        "headline_power_w": mean("mean_power_w"),
-        "headline_vx": mean("vx_mean"),
-    }
+            extra = ["--seed", str(seed)] + ([] if "--no-figures" in cmd else ["--no-figures"])
+            subprocess.run([*cmd, *extra], check=True, stdout=subprocess.DEVNULL)
 
 
 def table(rows: list[dict]) -> str:
@@ -101,9 +80,10 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out / label(ckpt)
         if not args.no_eval:
             evaluate(ckpt, out, args.seed)
-        if not (out / "eval_grid" / "metrics.json").is_file() or not (out / "eval_headline" / "metrics.json").is_file():
+        summary = evaluation_summary(out)
+        if summary is None:
             p.error(f"{out}: not evaluated (run without --no-eval)")
-        rows.append(row(ckpt, out))
+        rows.append({"checkpoint": str(ckpt), "iteration": iteration(ckpt), **summary})
     text = table(rows)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
